@@ -18,8 +18,8 @@ from .flight import run
 from .normalization import Problem, normalize, wind_key
 from .results import CONTROL_NAMES, GUIDANCE_EVENT_NAMES, SimulationResult, finite_or_none, versions
 
-# One compiled flight per (wind model, strategy, schedule, record): shared by every caller.
-run_jit = jax.jit(run, static_argnames=("wind_model", "strategy", "schedule", "record"))
+# One compiled flight per (components, schedule, record): shared by every caller.
+run_jit = jax.jit(run, static_argnames=("components", "schedule", "record"))
 
 
 def problem(config, overrides: Mapping[str, Any] | None = None, **sections) -> Problem:
@@ -42,7 +42,7 @@ def simulate(config, overrides: Mapping[str, Any] | None = None, *, seed_index: 
     """
     prob = problem(config, overrides, **sections)
     key = wind_key(prob.base_seed, seed_index)
-    out = run_jit(prob.model, key, prob.wind_model, prob.strategy, prob.schedule, record)
+    out = run_jit(prob.model, key, prob.components, prob.schedule, record)
     summary, records = out if record else (out, None)
     return _result(prob, summary, records)
 
@@ -213,7 +213,7 @@ def sweep(
                     template[name][tuple(region[d] for d in plan.dims)] = part[name].values
                 computed.append(chunk.index)
                 label = f"chunk {chunk.index}: " + ", ".join(
-                    f"{d} {template[d].values[s[0]]:.3g}" + (f"..{template[d].values[s[1] - 1]:.3g}" if s[1] - s[0] > 1 else "")
+                    f"{d} {_short(template[d].values[s[0]])}" + (f"..{_short(template[d].values[s[1] - 1])}" if s[1] - s[0] > 1 else "")
                     for d, s in chunk.slices.items()
                 )
                 bar.update(label)
@@ -236,21 +236,46 @@ def sweep(
     return template
 
 
-def _sample_point(plan):
-    """The strategy, heading, frequency and seed of the sample-trajectory figure."""
+def _short(value) -> str:
+    """An axis value for a progress line."""
+    return f"{value:.3g}" if isinstance(value, (int, float, np.number)) else str(value)
+
+
+def _nearest(values, target) -> int:
+    """Index of the value nearest ``target`` (in log distance where all are positive numbers)."""
+    values = list(values)
+    if target in values:
+        return values.index(target)
+    try:
+        v, t = np.asarray(values, dtype=float), float(target)
+    except (TypeError, ValueError):
+        return 0
+    distance = np.abs(np.log(v / t)) if np.all(v > 0) and t > 0 else np.abs(v - t)
+    return int(np.argmin(distance))
+
+
+def sample_point(plan) -> dict:
+    """The grid point of the sample-trajectory figure: ``{"strategy", "seed", key: value}``.
+
+    The strategy is ``safeguarded`` if swept (else the last one), the seed index 0, the
+    first heading, and on every other axis the value nearest the config's own value of that
+    key (e.g. the paper's 0.05 rad/ft for the sinusoid's frequency).
+    """
     strategy = "safeguarded" if "safeguarded" in plan.strategies else plan.strategies[-1]
-    freqs = np.asarray(plan.axes[-2].values)
-    frequency = float(freqs[np.argmin(np.abs(np.log(freqs / 0.05)))])
-    return strategy, float(plan.axes[-1].values[0]), frequency, 0
+    point = {"strategy": strategy, "seed": 0}
+    for ax in plan.axes[:-1]:
+        sec, _, key = ax.key.rpartition(".")
+        point[ax.key] = ax.values[_nearest(ax.values, plan.config[sec][key])]
+    point[plan.axes[-1].key] = plan.axes[-1].values[0]
+    return point
 
 
 def _write_sample_trajectory(plan, path: Path, every: int = 10):
-    from .montecarlo import FREQUENCY_KEY, HEADING_KEY
     from .results import TRAJECTORY_NPZ
 
-    strategy, heading, frequency, seed = _sample_point(plan)
-    r = simulate(plan.config, {"guidance.strategy": strategy, HEADING_KEY: heading, FREQUENCY_KEY: frequency}, seed_index=seed, record=True)
+    point = sample_point(plan)
+    overrides = {k: v for k, v in point.items() if k not in ("strategy", "seed")}
+    r = simulate(plan.config, {"guidance.strategy": point["strategy"], **overrides}, seed_index=point["seed"], record=True)
     arrays = {k: v[::every] for k, v in r.trajectory.items()}
-    meta = json.dumps({"strategy": strategy, "heading_deg": heading, "frequency_rad_per_ft": frequency, "seed": seed,
-                       "wind": r.config["wind"]["model"], "mean_power": r.mean_power})
+    meta = json.dumps({**point, "wind": r.config["wind"]["model"], "mean_power": r.mean_power})
     np.savez_compressed(path / TRAJECTORY_NPZ, meta=np.array(meta), **arrays)

@@ -2,8 +2,11 @@
 
 A config is a TOML file of sections and keys (dimensional units, named in the key).  A
 file may start with ``extends = "other.toml"`` (relative to itself) and then states only
-what it changes; tables merge key by key.  ``SCHEMA`` below is the single description of
-every section and key: types, allowed values and the text of the README's reference table.
+what it changes; tables merge key by key.  ``schema()`` is the single description of every
+section and key: types, allowed values, defaults and the text of the README's reference
+table.  It is ``CORE`` plus what the registered components declare: a wind model its
+``[wind.NAME]`` table, a sensor model its ``[sensors.NAME]`` table, a strategy the
+``[guidance]`` options it reads; no component is named here.
 
 Every problem is reported as one ``ConfigError`` naming the file, the key, the value and
 what is allowed, before any computation.
@@ -12,6 +15,7 @@ what is allowed, before any computation.
 from __future__ import annotations
 
 import copy
+import json
 import math
 import tomllib
 from dataclasses import dataclass
@@ -26,21 +30,39 @@ class ConfigError(ValueError):
     """A config that cannot be used; the message names file, key, value and what is allowed."""
 
 
+_REQUIRED = object()
+
+
 @dataclass(frozen=True)
 class Key:
-    """One config key: a checker returning ``None`` or the text of what is allowed, and its doc."""
+    """One config key.
+
+    Attributes:
+        check: returns ``None`` for an allowed value, else the text of what is allowed.
+        doc: one line for the README's reference table.
+        example: the value shown in that table.
+        table: the value may be a TOML table (not a sub-section).
+        default: the value a config that omits the key gets; keys without one are required.
+        dim: the result dimension's name when the key is a sweep axis (default: the dotted key).
+    """
 
     check: Callable[[Any], str | None]
     doc: str
     example: str = ""
-    table: bool = False  # the value may be a TOML table (not a sub-section)
+    table: bool = False
+    default: Any = _REQUIRED
+    dim: str | None = None
+
+    @property
+    def required(self) -> bool:
+        return self.default is _REQUIRED
 
 
 def _is_number(v):
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def number(doc, lo=None, hi=None, lo_open=False, hi_open=False, example=""):
+def number(doc, lo=None, hi=None, lo_open=False, hi_open=False, example="", **options):
     def check(v):
         allowed = "a number"
         if lo is not None:
@@ -55,44 +77,63 @@ def number(doc, lo=None, hi=None, lo_open=False, hi_open=False, example=""):
             return allowed
         return None
 
-    return Key(check, doc, example)
+    return Key(check, doc, example, **options)
 
 
-def integer(doc, lo=None, example=""):
+def integer(doc, lo=None, example="", **options):
     def check(v):
         if not isinstance(v, int) or isinstance(v, bool) or (lo is not None and v < lo):
             return "an integer" + (f" >= {lo}" if lo is not None else "")
         return None
 
-    return Key(check, doc, example)
+    return Key(check, doc, example, **options)
 
 
-def choice(doc, options: Callable[[], list[str]], example=""):
+def boolean(doc, example="", **options):
     def check(v):
-        opts = options()
+        return None if isinstance(v, bool) else "true or false"
+
+    return Key(check, doc, example, **options)
+
+
+def choice(doc, names: Callable[[], list[str]], example="", **options):
+    """One of ``names()`` (a function, so that components registered later are allowed)."""
+
+    def check(v):
+        opts = names()
         if v not in opts:
             return "one of " + ", ".join(repr(o) for o in opts)
         return None
 
-    return Key(check, doc, example)
+    return Key(check, doc, example, **options)
 
 
-def vector(doc, n, example=""):
+def vector(doc, n, example="", **options):
     def check(v):
         if not isinstance(v, list) or len(v) != n or not all(_is_number(x) and math.isfinite(x) for x in v):
             return f"a list of {n} numbers"
         return None
 
-    return Key(check, doc, example)
+    return Key(check, doc, example, **options)
 
 
-def matrix(doc, n, example=""):
+def integers(doc, lo=1, example="", **options):
+    """A non-empty list of integers >= ``lo``."""
+
+    def check(v):
+        ok = isinstance(v, list) and v and all(isinstance(x, int) and not isinstance(x, bool) and x >= lo for x in v)
+        return None if ok else f"a non-empty list of integers >= {lo}"
+
+    return Key(check, doc, example, **options)
+
+
+def matrix(doc, n, example="", **options):
     def check(v):
         ok = isinstance(v, list) and len(v) == n
         ok = ok and all(isinstance(r, list) and len(r) == n and all(_is_number(x) and math.isfinite(x) for x in r) for r in v)
         return None if ok else f"a {n}x{n} list of lists of numbers"
 
-    return Key(check, doc, example)
+    return Key(check, doc, example, **options)
 
 
 def strategy_list(doc, example=""):
@@ -126,55 +167,102 @@ def heading_grid(doc, example=""):
     return Key(check, doc, example, table=True)
 
 
-def frequency_grid(doc, example=""):
-    def check(v):
-        allowed = "a non-empty list of numbers > 0, or a table {min, max, count, include} with 0 < min <= max, count >= 1, include a list of numbers > 0"
-        if isinstance(v, dict):
-            ok = {"min", "max", "count"} <= set(v) <= {"min", "max", "count", "include"}
-            ok = ok and _is_number(v["min"]) and _is_number(v["max"]) and 0 < v["min"] <= v["max"]
+# ------------------------------------------------------------------------- sweep axes
+
+AXIS_FORMS = (
+    "a non-empty list of values, a table {min, max, count, include} (count values log-spaced from min to max, "
+    "0 < min <= max, plus the values of the optional list include) or a table {start, stop, step} (stop excluded)"
+)
+
+
+def _dedupe_sorted(values) -> list[float]:
+    out: list[float] = []
+    for v in sorted(float(x) for x in values):
+        if not out or not math.isclose(v, out[-1], rel_tol=1e-12):
+            out.append(v)
+    return out
+
+
+def axis_values(spec) -> list:
+    """The values of one sweep axis: a list as given (numbers sorted ascending), or the
+    log-spaced ``{min, max, count, include}`` or linear ``{start, stop, step}`` table.
+    Numbers that agree to 1e-12 count once."""
+    if isinstance(spec, dict) and "count" in spec:
+        import numpy as np
+
+        return _dedupe_sorted(list(np.geomspace(spec["min"], spec["max"], spec["count"])) + list(spec.get("include", [])))
+    if isinstance(spec, dict):
+        n = math.ceil((spec["stop"] - spec["start"]) / spec["step"] - 1e-9)
+        return [float(spec["start"] + i * spec["step"]) for i in range(n)]
+    if all(_is_number(x) for x in spec):
+        return _dedupe_sorted(spec)
+    return list(spec)
+
+
+def _axis_form_problem(v) -> str | None:
+    if isinstance(v, dict):
+        if {"min", "max", "count"} <= set(v) <= {"min", "max", "count", "include"}:
+            ok = _is_number(v["min"]) and _is_number(v["max"]) and 0 < v["min"] <= v["max"]
             ok = ok and isinstance(v["count"], int) and not isinstance(v["count"], bool) and v["count"] >= 1
             ok = ok and (("include" not in v) or v["include"] == [] or _numbers(v["include"], positive=True))
-            return None if ok else allowed
-        return None if _numbers(v, positive=True) else allowed
-
-    return Key(check, doc, example, table=True)
+            return None if ok else AXIS_FORMS
+        if set(v) == {"start", "stop", "step"}:
+            ok = all(_is_number(v[k]) for k in v) and v["step"] > 0 and v["stop"] > v["start"]
+            return None if ok else AXIS_FORMS
+        return AXIS_FORMS
+    if not isinstance(v, list) or not v:
+        return AXIS_FORMS
+    if len({json.dumps(x, sort_keys=True) for x in v}) != len(v):
+        return "a list of distinct values"
+    return None
 
 
 def axes_table(doc, example=""):
     def check(v):
         if not isinstance(v, dict):
-            return "a table of \"section.key\" = [values]"
-        for dotted, values in v.items():
+            return "a table of \"section.key\" = values"
+        sch = schema()
+        for dotted, spec in v.items():
             sec, _, key = dotted.rpartition(".")
-            if sec not in SCHEMA or sec == "sweep" or key not in SCHEMA[sec] or dotted in _BUILT_IN_AXES:
-                return f"a table of \"section.key\" = [values] naming config keys outside [sweep] (not {dotted!r}; headings, frequencies and seeds have their own keys)"
-            if not isinstance(values, list) or not values:
-                return f"a table of \"section.key\" = [values] with a non-empty list for {dotted!r}"
-            for x in values:
-                bad = SCHEMA[sec][key].check(x)
+            if sec not in sch or sec == "sweep" or key not in sch[sec] or dotted == HEADING_KEY:
+                return (f"a table of \"section.key\" = values naming config keys outside [sweep] (not {dotted!r}; "
+                        "headings and seeds have their own keys)")
+            form = _axis_form_problem(spec)
+            if form is not None:
+                return f"a table whose {dotted} is {form} (not {spec!r})"
+            for x in axis_values(spec):
+                bad = sch[sec][key].check(x)
                 if bad is not None:
-                    return f"values of {dotted} that are each {bad} (not {x!r})"
+                    return f"a table whose values of {dotted} are each {bad} (not {x!r})"
         return None
 
     return Key(check, doc, example, table=True)
 
 
-_BUILT_IN_AXES = ("simulation.heading_deg", "wind.sinusoidal.frequency_rad_per_ft")
+HEADING_KEY = "simulation.heading_deg"
 
 
 def _strategies():
     from .guidance import STRATEGIES
 
-    return sorted(STRATEGIES)
+    return STRATEGIES.names()
 
 
 def _wind_models():
     from .wind import WIND_MODELS
 
-    return sorted(WIND_MODELS)
+    return WIND_MODELS.names()
 
 
-SCHEMA: dict[str, dict[str, Key]] = {
+def _sensors():
+    from .sensors import SENSORS
+
+    return SENSORS.names()
+
+
+# The sections every config has.  Components add theirs (``schema``): a wind model its
+# [wind.NAME] table, a sensor model its [sensors.NAME] table, a strategy its [guidance] options.
+CORE: dict[str, dict[str, Key]] = {
     "aircraft": {
         "weight_lb": number("aircraft weight m g [lb]", 0, lo_open=True, example="44.0"),
         "wing_area_ft2": number("wing reference area S [ft^2]", 0, lo_open=True, example="9.04"),
@@ -207,45 +295,83 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "simulation": {
         "duration_s": number("flight time t_f [s]; a whole multiple of update_s", 0, lo_open=True, example="1200.0"),
         "dt_s": number("RK4 step [s]", 0, lo_open=True, example="0.02"),
-        "heading_deg": number("initial heading Psi_0 [deg], clockwise from north", example="0.0"),
+        "heading_deg": number("initial heading Psi_0 [deg], clockwise from north", example="0.0", dim="heading"),
         "initial_airspeed_offset_fts": number("initial airspeed minus V_ref [ft/s]", example="0.0"),
         "dtype": choice("floating-point precision", lambda: ["float64", "float32"], example='"float64"'),
     },
     "wind": {
         "model": choice("wind field model; its settings are in [wind.MODEL]", _wind_models, example='"sinusoidal"'),
+        "seed": integer("base seed of the random wind parameters (realization i uses (seed, i))", 0, example="0", default=0),
     },
-    "wind.uniform": {
-        "velocity_fts": vector("constant wind (W_x east, W_y north, W_h up) [ft/s]", 3, example="[0.0, 20.0, 0.0]"),
-    },
-    "wind.linear": {
-        "velocity_fts": vector("wind at the origin at t = 0 [ft/s]", 3, example="[0.0, 0.0, 0.0]"),
-        "gradient_per_s": matrix("gradient dW_i/dx_j, rows i = (x, y, h) [1/s]", 3, example="[[0,4.784e-3,0],[0,0,0],[0,0,0]]"),
-        "rate_fts2": vector("time rate dW/dt at a fixed point [ft/s^2]", 3, example="[0.0, 0.0, 0.0]"),
-    },
-    "wind.sinusoidal": {
-        "mean_speed_fts": vector("range [low, high] of the mean wind speed W_m, drawn uniformly per seed [ft/s]", 2, example="[10.0, 30.0]"),
-        "eps_m": number("relative amplitude of the speed modulation", 0, example="0.3"),
-        "eps_psi_deg": number("amplitude of the direction modulation [deg]", 0, example="20.0"),
-        "frequency_rad_per_ft": number("spatial frequency omega [rad/ft]", 0, lo_open=True, example="0.05"),
-        "phase_rate_rad_per_s": number("drift rate of the phases in time (0: frozen field) [rad/s]", example="0.0"),
-        "seed": integer("base seed of the random parameters", 0, example="0"),
+    "sensors": {
+        "model": choice("what the strategy measures; its settings are in [sensors.MODEL]", _sensors,
+                        example='"exact"', default="exact"),
     },
     "sweep": {
         "strategies": strategy_list("strategies to evaluate; must include 'reference'", example='["reference", "airspeed", "airspeed+heading"]'),
         "headings_deg": heading_grid("initial headings [deg]: a list, or {start, stop, step} with stop excluded", example="{start = 0, stop = 360, step = 5}"),
-        "frequencies_rad_per_ft": frequency_grid(
-            "wind spatial frequencies [rad/ft]: a list, or {min, max, count, include} log-spaced plus the values in include",
-            example="{min = 1e-4, max = 1e-1, count = 24, include = [0.05]}",
-        ),
         "seeds": integer("number of wind realizations (seed indices 0 .. seeds-1 of the base seed)", 1, example="8"),
-        "frequencies_per_chunk": integer("frequencies per work chunk (the unit of progress and of the zarr chunks)", 1, example="1"),
-        "axes": axes_table('further axes: {"section.key" = [values]}, e.g. {"wind.sinusoidal.eps_m" = [0.1, 0.3]}', example="{}"),
+        "axes": axes_table(
+            'grid axes: {"section.key" = values}, values a list, {min, max, count, include} (log-spaced) or {start, stop, step}',
+            example='{"wind.sinusoidal.frequency_rad_per_ft" = {min = 1e-4, max = 1e-1, count = 24, include = [0.05]}}',
+        ),
+        "values_per_chunk": integer("values of the last axis per work chunk (the unit of progress and of the zarr chunks)", 1,
+                                    example="1", default=1),
     },
 }
 
+# Keys that moved; a config that still uses one is told where to.
+_MOVED = {
+    ("wind.sinusoidal", "seed"): "[wind] seed",
+    ("sweep", "frequencies_rad_per_ft"): '[sweep] axes = {"wind.sinusoidal.frequency_rad_per_ft" = ...}',
+    ("sweep", "frequencies_per_chunk"): "[sweep] values_per_chunk",
+}
+
+
+def schema() -> dict[str, dict[str, Key]]:
+    """Every section and key: ``CORE`` plus the tables of the registered components.
+
+    Built on each call, so a wind model, sensor or strategy registered after import (a
+    user's own module) is configurable like the built-in ones.
+    """
+    from .guidance import option_keys
+    from .sensors import SENSORS
+    from .wind import WIND_MODELS
+
+    out: dict[str, dict[str, Key]] = {}
+    for section, keys in CORE.items():
+        out[section] = dict(keys)
+        if section == "guidance":
+            out[section].update(option_keys())
+        registry = {"wind": WIND_MODELS, "sensors": SENSORS}.get(section)
+        for name, component in (registry.items() if registry is not None else ()):
+            if component.keys:
+                out[f"{section}.{name}"] = dict(component.keys)
+    return out
+
+
+def key_spec(dotted: str) -> Key:
+    """The ``Key`` of a dotted ``section.key`` name."""
+    sec, _, key = dotted.rpartition(".")
+    return schema()[sec][key]
+
+
+def _component_sections(data: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """{section: component} of the selected wind model and sensor model (their tables are required)."""
+    from .sensors import SENSORS
+    from .wind import WIND_MODELS
+
+    out = {}
+    for kind, registry in (("wind", WIND_MODELS), ("sensors", SENSORS)):
+        name = data.get(kind, {}).get("model")
+        if name in registry and registry.get(name).keys:
+            out[f"{kind}.{name}"] = registry.get(name)
+    return out
+
 
 def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, Any, str]]:
-    """Cross-key rules; each violation is (section, key, value, allowed)."""
+    """Cross-key rules; each violation is (section, key, value, allowed).  A component's own
+    rules (``component.check(table)``) run on every table of it that the config has."""
     problems = []
     a, g, s = data["aircraft"], data["guidance"], data["simulation"]
     if a["cl_max"] <= a["cl_min"]:
@@ -263,9 +389,14 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
         problems.append(("guidance", "update_s", g["update_s"], f"a whole multiple of simulation.dt_s = {s['dt_s']}"))
     elif not multiple(s["duration_s"], g["update_s"]):
         problems.append(("simulation", "duration_s", s["duration_s"], f"a whole multiple of guidance.update_s = {g['update_s']}"))
-    lo, hi = data["wind.sinusoidal"]["mean_speed_fts"]
-    if lo > hi or lo < 0:
-        problems.append(("wind.sinusoidal", "mean_speed_fts", [lo, hi], "[low, high] with 0 <= low <= high"))
+    from .sensors import SENSORS
+    from .wind import WIND_MODELS
+
+    for kind, registry in (("wind", WIND_MODELS), ("sensors", SENSORS)):
+        for name, component in registry.items():
+            section = f"{kind}.{name}"
+            if section in data:
+                problems += [(section, k, v, allowed) for k, v, allowed in component.check(data[section])]
     return problems
 
 
@@ -299,24 +430,33 @@ class Config:
             for k, v in table.items():
                 flat[f"{sec}.{k}"] = v
         data = self.to_dict()
+        sch = schema()
         for dotted, value in flat.items():
+            if dotted.startswith(AXES_PREFIX):
+                # One sweep axis: "sweep.axes.SECTION.KEY" (its place in the axis order kept).
+                data["sweep"] = {**data["sweep"], "axes": {**data["sweep"]["axes"], dotted[len(AXES_PREFIX):]: value}}
+                continue
             sec, _, key = dotted.rpartition(".")
-            if sec not in SCHEMA or key not in SCHEMA[sec]:
-                raise ConfigError(
-                    f"{self.source}: --set {dotted}: no such key; sections and keys are: {_all_keys_text()}"
-                )
+            if sec not in sch or key not in sch[sec]:
+                moved = _MOVED.get((sec, key))
+                where = f"it moved to {moved}" if moved else f"sections and keys are: {_all_keys_text(sch)}"
+                raise ConfigError(f"{self.source}: --set {dotted}: no such key; {where}")
             data.setdefault(sec, {})[key] = value
         return validate(data, self.source)
 
 
-def _all_keys_text():
-    return "; ".join(f"[{s}] " + ", ".join(keys) for s, keys in SCHEMA.items())
+AXES_PREFIX = "sweep.axes."
+
+
+def _all_keys_text(sch):
+    return "; ".join(f"[{s}] " + ", ".join(keys) for s, keys in sch.items())
 
 
 def _merge(base: dict, child: dict, section: str = "") -> dict:
     out = copy.deepcopy(base)
+    sch = schema()
     for k, v in child.items():
-        spec = SCHEMA.get(section, {}).get(k)
+        spec = sch.get(section, {}).get(k)
         if isinstance(v, dict) and isinstance(out.get(k), dict) and not (spec is not None and spec.table):
             out[k] = _merge(out[k], v, f"{section}.{k}" if section else k)
         else:
@@ -327,11 +467,12 @@ def _merge(base: dict, child: dict, section: str = "") -> dict:
 def _flatten_sections(raw: Mapping[str, Any], source: str) -> dict[str, dict]:
     """TOML tables -> {"section" or "section.sub": {key: value}}."""
     out: dict[str, dict] = {}
+    sch = schema()
 
     def walk(prefix, table):
         for k, v in table.items():
             name = f"{prefix}.{k}" if prefix else k
-            spec = SCHEMA.get(prefix, {}).get(k)
+            spec = sch.get(prefix, {}).get(k)
             if isinstance(v, dict) and not (spec is not None and spec.table):
                 walk(name, v)
             else:
@@ -369,29 +510,43 @@ def _resolve_extends(raw: dict, base_dir: Path, source: str, seen: tuple = ()) -
 
 
 def validate(raw: Mapping[str, Any], source: str = "<dict>") -> Config:
-    """Check a fully resolved nested dict against ``SCHEMA``; returns a ``Config``."""
+    """Check a fully resolved nested dict against ``schema()``; returns a ``Config``.
+
+    Every core section and the tables of the selected wind and sensor models are completed
+    with the defaults of the keys that have one; a required key that is missing is an error.
+    """
+    sch = schema()
     data = _flatten_sections(raw, source)
     for section, table in data.items():
-        if section not in SCHEMA:
-            raise ConfigError(f"{source}: unknown section [{section}]; allowed: {', '.join(SCHEMA)}")
+        if section not in sch:
+            raise ConfigError(f"{source}: unknown section [{section}]; allowed: {', '.join(sch)}")
         for key, value in table.items():
-            if key not in SCHEMA[section]:
+            if key not in sch[section]:
+                moved = _MOVED.get((section, key))
+                if moved:
+                    raise ConfigError(f"{source}: [{section}] {key}: this key moved to {moved}")
                 raise ConfigError(
-                    f"{source}: [{section}] unknown key {key!r}; allowed: {', '.join(SCHEMA[section])}"
+                    f"{source}: [{section}] unknown key {key!r}; allowed: {', '.join(sch[section])}"
                 )
-            allowed = SCHEMA[section][key].check(value)
+            allowed = sch[section][key].check(value)
             if allowed is not None:
                 raise ConfigError(f"{source}: [{section}] {key} = {value!r}: must be {allowed}")
-    for section, keys in SCHEMA.items():
-        for key in keys:
-            if key not in data.get(section, {}):
+    needed = [*CORE, *_component_sections(data), *data]
+    for section in dict.fromkeys(needed):
+        table = data.setdefault(section, {})
+        for key, spec in sch[section].items():
+            if key in table:
+                continue
+            if spec.required:
                 raise ConfigError(
                     f"{source}: [{section}] {key} is missing; add it or start the file with"
                     f" extends = \"scaneagle.toml\""
                 )
+            table[key] = copy.deepcopy(spec.default)
     for section, key, value, allowed in _check_relations(data):
         raise ConfigError(f"{source}: [{section}] {key} = {value!r}: must be {allowed}")
-    return Config(data, source)
+    ordered = {sec: {k: data[sec][k] for k in sch[sec] if k in data[sec]} for sec in sch if sec in data}
+    return Config(ordered, source)
 
 
 def load(config: "str | Path | Mapping | Config", overrides: Mapping[str, Any] | None = None, **sections) -> Config:
@@ -432,7 +587,7 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 def markdown_reference() -> str:
     """The README's table of every section and key."""
     lines = ["| section | key | meaning | example |", "| --- | --- | --- | --- |"]
-    for section, keys in SCHEMA.items():
+    for section, keys in schema().items():
         for key, spec in keys.items():
             lines.append(f"| `[{section}]` | `{key}` | {spec.doc} | `{spec.example}` |")
     return "\n".join(lines)

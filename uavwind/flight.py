@@ -19,10 +19,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from typing import Any
+
 from . import tracking
 from .aircraft import Aircraft, drag, v_min, v_ref
 from .dynamics import Controls, FlightState, derivatives, rk4_step, wind_rates
 from .guidance.base import GuidanceContext, GuidanceParams, Strategy
+from .sensors import SensorModel
 from .tracking import Command, TrackingGains
 from .trig import sincos
 from .wind.base import WindModel, WindSample
@@ -49,8 +52,9 @@ class Model(NamedTuple):
 
     Attributes:
         aircraft, gains, guidance: aircraft, tracking and guidance parameters.
-        wind: the realized parameters of the wind field.
+        wind: the wind model's spec (``run`` replaces it with the realized parameters).
         initial: the initial flight state.
+        sensors: the sensor model's parameters.
     """
 
     aircraft: Aircraft
@@ -58,6 +62,22 @@ class Model(NamedTuple):
     guidance: GuidanceParams
     wind: object
     initial: FlightState
+    sensors: Any = ()
+
+
+class Components(NamedTuple):
+    """The static parts of a flight, chosen by name in the config (hashable: a static
+    argument of the compiled flight).
+
+    Attributes:
+        wind_model: the field model (``wind.WindModel``).
+        strategy: the configured guidance strategy (``guidance.Strategy``).
+        sensors: the sensor model (``sensors.SensorModel``).
+    """
+
+    wind_model: WindModel
+    strategy: Strategy
+    sensors: SensorModel
 
 
 class Work(NamedTuple):
@@ -93,7 +113,7 @@ class Health(NamedTuple):
 
 
 class SimState(NamedTuple):
-    """The carry of the scan."""
+    """The carry of the scan (``strategy_state``: what the strategy keeps between updates)."""
 
     flight: FlightState
     work: Work
@@ -101,6 +121,7 @@ class SimState(NamedTuple):
     command: Command
     health: Health
     step: jnp.ndarray
+    strategy_state: Any = ()
 
 
 class Summary(NamedTuple):
@@ -159,9 +180,10 @@ def _vector_field(model: Model, wind_model: WindModel, command: Command, y, t, a
     return (derivatives(flight, applied, wind, rates, model.aircraft), work_rate), (applied, flags, wind)
 
 
-def init(model: Model) -> SimState:
-    """The state at t = 0 with the reference command; ``run`` then sets the first guidance
-    command and the actuators to the law's unlimited value for it."""
+def init(model: Model, strategy: Strategy) -> SimState:
+    """The state at t = 0 with the reference command and the strategy's initial state;
+    ``run`` then sets the first guidance command and the actuators to the law's unlimited
+    value for it."""
     dtype = jnp.result_type(model.initial.airspeed)
     flight = model.initial
     wind_zero = jnp.zeros((), dtype)
@@ -177,6 +199,7 @@ def init(model: Model) -> SimState:
         command=command,
         health=Health(jnp.int32(0), jnp.int32(0), zeros3, zeros3, jnp.zeros(4, jnp.int32)),
         step=jnp.int32(0),
+        strategy_state=strategy.init(_context(model)),
     )
 
 
@@ -218,23 +241,32 @@ def step(state: SimState, model: Model, wind_model: WindModel, dt: float):
     return state._replace(flight=flight, work=work, actuators=applied, health=health, step=state.step + 1), record
 
 
-def guide(state: SimState, model: Model, wind_model: WindModel, strategy: Strategy, dt: float) -> SimState:
-    """Recompute the command from the in-situ measurement (start of an update interval)."""
+def guide(state: SimState, model: Model, components: Components, dt: float, sensor_key) -> SimState:
+    """Recompute the command at the start of an update interval: the true wind sample is
+    measured (``components.sensors``, key ``fold_in(sensor_key, step)``) and the strategy
+    updates from the measurement and its state."""
     t = state.step * dt
-    wind = wind_model.sample(model.wind, state.flight.position, t)
-    command, events = strategy(state.flight, wind, _context(model))
+    wind = components.wind_model.sample(model.wind, state.flight.position, t)
+    measurement = components.sensors.measure(jax.random.fold_in(sensor_key, state.step), state.flight, wind, model.sensors)
+    command, strategy_state, events = components.strategy.update(measurement, state.strategy_state, _context(model))
     events_count = jnp.stack([jnp.asarray(e) for e in events]).astype(jnp.int32)
     health = state.health._replace(guidance=state.health.guidance + events_count)
-    return state._replace(command=command, health=health)
+    return state._replace(command=command, health=health, strategy_state=strategy_state)
 
 
-def run(model: Model, key, wind_model: WindModel, strategy: Strategy, schedule: Schedule, record: bool = False):
-    """Fly one closed loop.  Pure; jit it with ``wind_model``, ``strategy``, ``schedule``, ``record`` static.
+# The sensor key of a flight is fold_in(its wind key, SENSOR_STREAM): a function of (base
+# seed, seed index) alone, and a stream apart from the wind's draws.
+SENSOR_STREAM = 1
+
+
+def run(model: Model, key, components: Components, schedule: Schedule, record: bool = False):
+    """Fly one closed loop.  Pure; jit it with ``components``, ``schedule``, ``record`` static.
 
     Args:
         model: normalized parameters; ``model.wind`` is the wind model's *spec*.
-        key: PRNG key of the wind realization (``normalization.wind_key``).
-        wind_model, strategy: the field model and the guidance strategy.
+        key: PRNG key of the flight's seed index (``normalization.wind_key``): the wind
+            realization is drawn from it, the sensor errors from ``fold_in(key, SENSOR_STREAM)``.
+        components: the wind model, the strategy and the sensor model.
         schedule: the time grid.
         record: also return every step's ``Record``.
 
@@ -242,18 +274,21 @@ def run(model: Model, key, wind_model: WindModel, strategy: Strategy, schedule: 
         ``Summary``, or ``(Summary, Record)`` when ``record``.
     """
     dt = schedule.dt
+    wind_model = components.wind_model
     model = model._replace(wind=wind_model.realize(model.wind, key))
-    state = init(model)
+    sensor_key = jax.random.fold_in(key, SENSOR_STREAM)
+    state = init(model, components.strategy)
     # Actuators start at the unlimited law for the first command (no start-up transient).
-    state = guide(state, model, wind_model, strategy, dt)
+    # This look-ahead update is not counted: its events and strategy state are discarded,
+    # and the first interval's update (at the same time, with the same measurement) counts.
+    first = guide(state, model, components, dt, sensor_key)
     _, (actuators, _, _) = _vector_field(
-        model, wind_model, state.command, (state.flight, state.work), 0.0, state.actuators, jnp.inf
+        model, wind_model, first.command, (first.flight, first.work), 0.0, first.actuators, jnp.inf
     )
-    state = state._replace(actuators=actuators)
-    state = state._replace(health=state.health._replace(guidance=jnp.zeros(4, jnp.int32)))
+    state = first._replace(actuators=actuators, health=state.health, strategy_state=state.strategy_state)
 
     def interval(carry, _):
-        carry = guide(carry, model, wind_model, strategy, dt)
+        carry = guide(carry, model, components, dt, sensor_key)
 
         def inner(c, __):
             c, rec = step(c, model, wind_model, dt)

@@ -1,17 +1,18 @@
-"""The Monte Carlo sweep: every strategy over headings x seeds x frequencies (x further axes).
+"""The Monte Carlo sweep: every strategy over the ``[sweep] axes`` x seeds x headings.
 
 The grid is one batch of trajectories evaluated by one compiled, vmapped function.  Each
-grid axis is a config key (headings: ``simulation.heading_deg``, frequencies:
-``wind.sinusoidal.frequency_rad_per_ft``, plus any ``[sweep] axes``); the config is
-normalized once per axis value and the parameter leaves that value changes are stacked, so
-a trajectory's parameters are the base pytree with its axes' leaves substituted.  Seeds
-index wind realizations (``normalization.wind_key``: the key depends on the base seed and
-the seed index alone) and every strategy of a grid point flies the same realization
-(common random numbers), so benefits are paired.
+grid axis is a config key (the ``[sweep] axes`` in their order, e.g. the sinusoid's
+``wind.sinusoidal.frequency_rad_per_ft``, then the headings, ``simulation.heading_deg``);
+the config is normalized once per axis value and the parameter leaves that value changes
+are stacked, so a trajectory's parameters are the base pytree with its axes' leaves
+substituted.  No axis is special: any key that only changes parameter values can be one.
+Seeds index wind realizations (``normalization.wind_key``: the key depends on the base seed
+and the seed index alone) and every strategy of a grid point flies the same realization
+and sees the same sensor errors (common random numbers), so benefits are paired.
 
-Work is cut into chunks along the extra axes and the frequency axis (``[sweep]
-frequencies_per_chunk``); each chunk holds every strategy, seed and heading of its block,
-is a pure function of (config, chunk index), and is the unit of progress and of storage.
+Work is cut into chunks: one per value of every axis but the last, and blocks of ``[sweep]
+values_per_chunk`` values of the last; each chunk holds every strategy, seed and heading of
+its block, is a pure function of (config, chunk index), and is the unit of progress and of storage.
 Each chunk's batch is split over the CPU devices (one per core), each part run by the same
 single-device program; the numbers do not depend on the chunking or the device count
 (tested bit for bit).
@@ -22,7 +23,6 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import itertools
-import math
 import threading
 from dataclasses import dataclass
 from typing import Iterator
@@ -31,34 +31,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .config import Config, ConfigError
+from .config import HEADING_KEY, Config, ConfigError, axis_values, key_spec
 from .flight import run
-from .guidance.base import get as get_strategy
+from .guidance import build
 from .normalization import Problem, normalize, wind_key
 
-HEADING_KEY = "simulation.heading_deg"
-FREQUENCY_KEY = "wind.sinusoidal.frequency_rad_per_ft"
+FIXED_DIMS = ("strategy", "seed", "heading")
 
 
 def heading_values(spec) -> list[float]:
     """The headings [deg] of ``[sweep] headings_deg`` (a list or {start, stop, step})."""
     if isinstance(spec, dict):
-        n = math.ceil((spec["stop"] - spec["start"]) / spec["step"] - 1e-9)
-        return [float(spec["start"] + i * spec["step"]) for i in range(n)]
+        return axis_values(spec)
     return [float(x) for x in spec]
-
-
-def frequency_values(spec) -> list[float]:
-    """The frequencies [rad/ft] of ``[sweep] frequencies_rad_per_ft`` (sorted, distinct)."""
-    if isinstance(spec, dict):
-        values = list(np.geomspace(spec["min"], spec["max"], spec["count"])) + list(spec.get("include", []))
-    else:
-        values = list(spec)
-    out: list[float] = []
-    for v in sorted(float(x) for x in values):
-        if not out or not math.isclose(v, out[-1], rel_tol=1e-12):
-            out.append(v)
-    return out
 
 
 @dataclass(frozen=True)
@@ -66,7 +51,8 @@ class Axis:
     """One grid axis: its dimension name, config key, values, and the leaves each value sets.
 
     Attributes:
-        name: dimension name in the results (``heading``, ``frequency`` or the config key).
+        name: dimension name in the results (the key's ``dim``, e.g. ``heading`` or
+            ``frequency``, else the dotted config key).
         key: the dotted config key.
         values: dimensional values (the coordinate).
         leaves: ``{leaf index: array stacked over values}`` of the model pytree.
@@ -94,9 +80,10 @@ class Plan:
         config: the resolved config.
         problem: the base normalized problem.
         strategies: strategy names (the ``strategy`` dimension).
-        axes: the extra axes, then frequency, then heading (``Axis``).
+        components: the static flight components of each strategy (``flight.Components``).
+        axes: the ``[sweep] axes``, then heading (``Axis``).
         seeds: number of seed indices.
-        dims: result dimensions, ``(strategy, *extra, frequency, seed, heading)``.
+        dims: result dimensions, ``(strategy, *axes, seed, heading)``.
         shape: the grid shape in ``dims`` order.
         chunks: the work chunks.
     """
@@ -104,6 +91,7 @@ class Plan:
     config: Config
     problem: Problem
     strategies: tuple
+    components: tuple
     axes: tuple
     seeds: int
     dims: tuple
@@ -125,10 +113,10 @@ def _axis(cfg: Config, base: Problem, name: str, key: str, values) -> Axis:
     per_value = []
     for v in values:
         prob = normalize(cfg.replace({key: v}))
-        if (prob.schedule, prob.wind_model.name, prob.dtype) != (base.schedule, base.wind_model.name, base.dtype):
+        if (prob.schedule, prob.components, prob.dtype) != (base.schedule, base.components, base.dtype):
             raise ConfigError(
-                f"{cfg.source}: [sweep] axis {key} = {v!r} changes the time grid, wind model or dtype; "
-                "an axis may only change parameter values"
+                f"{cfg.source}: [sweep] axis {key} = {v!r} changes the time grid, a component (wind model, "
+                "strategy or its options, sensor model) or the dtype; an axis may only change parameter values"
             )
         per_value.append(jax.tree_util.tree_leaves(prob.model))
     changed = [
@@ -143,10 +131,14 @@ def plan(cfg: Config) -> Plan:
     sw = cfg["sweep"]
     base = normalize(cfg)
     strategies = tuple(sw["strategies"])
-    extra = [(k, list(v)) for k, v in sw["axes"].items()]
-    axes = [_axis(cfg, base, k, k, v) for k, v in extra]
-    axes.append(_axis(cfg, base, "frequency", FREQUENCY_KEY, frequency_values(sw["frequencies_rad_per_ft"])))
+    components = tuple(base.components._replace(strategy=build(name, cfg["guidance"])) for name in strategies)
+    axes = [_axis(cfg, base, key_spec(k).dim or k, k, axis_values(spec)) for k, spec in sw["axes"].items()]
     axes.append(_axis(cfg, base, "heading", HEADING_KEY, heading_values(sw["headings_deg"])))
+    names = [a.name for a in axes]
+    for a in axes[:-1]:
+        if a.name in FIXED_DIMS or names.count(a.name) > 1:
+            raise ConfigError(f"{cfg.source}: [sweep] axes {a.key}: its dimension name {a.name!r} is taken; "
+                              f"dimensions are {', '.join(FIXED_DIMS)} and one per axis")
     owner: dict[int, str] = {}
     for ax in axes:
         for leaf in ax.leaves:
@@ -158,14 +150,17 @@ def plan(cfg: Config) -> Plan:
             owner[leaf] = ax.key
     dims = ("strategy",) + tuple(a.name for a in axes[:-1]) + ("seed", "heading")
     shape = (len(strategies),) + tuple(len(a.values) for a in axes[:-1]) + (sw["seeds"], len(axes[-1].values))
-    per = sw["frequencies_per_chunk"]
-    extra_ranges = [[(i, i + 1) for i in range(len(a.values))] for a in axes[:-2]]
-    n_freq = len(axes[-2].values)
-    freq_ranges = [(i, min(i + per, n_freq)) for i in range(0, n_freq, per)]
+    # One chunk per value of every axis but the last declared one, and blocks of that one.
+    per = sw["values_per_chunk"]
+    declared = axes[:-1]
+    ranges = [[(i, i + 1) for i in range(len(a.values))] for a in declared[:-1]]
+    if declared:
+        n_last = len(declared[-1].values)
+        ranges.append([(i, min(i + per, n_last)) for i in range(0, n_last, per)])
     chunks = []
-    for combo in itertools.product(*extra_ranges, freq_ranges):
+    for combo in itertools.product(*ranges):
         chunks.append(Chunk(len(chunks), dict(zip(dims[1:-2], combo))))
-    return Plan(cfg, base, strategies, tuple(axes), sw["seeds"], dims, shape, tuple(chunks))
+    return Plan(cfg, base, strategies, components, tuple(axes), sw["seeds"], dims, shape, tuple(chunks))
 
 
 def _chunk_indices(p: Plan, chunk: Chunk) -> np.ndarray:
@@ -174,7 +169,7 @@ def _chunk_indices(p: Plan, chunk: Chunk) -> np.ndarray:
     return np.array(list(itertools.product(*ranges)), dtype=np.int32).reshape(-1, len(p.dims))
 
 
-def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, wind_model, strategies, schedule):
+def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, components, schedule):
     """Summaries of the trajectories at grid ``indices`` (S, M, len(dims)), strategy s in row s.
 
     Each strategy is its own vmapped flight (a static loop over the few strategies inside one
@@ -184,17 +179,17 @@ def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, wind_mo
     treedef = jax.tree_util.tree_structure(base_model)
     base_leaves = jax.tree_util.tree_leaves(base_model)
 
-    def one(idx, strategy):
+    def one(idx, flight):
         leaves = list(base_leaves)
-        # idx = (strategy, extra..., frequency, seed, heading); axes are (extra..., frequency, heading).
+        # idx = (strategy, axes..., seed, heading); the axes are (axes..., heading).
         axis_index = list(idx[1:-2]) + [idx[-1]]
         for a, ids in enumerate(leaf_ids):
             for j, leaf in enumerate(ids):
                 leaves[leaf] = axis_leaves[a][j][axis_index[a]]
         model = jax.tree_util.tree_unflatten(treedef, leaves)
-        return run(model, wind_key(base_seed, idx[-2]), wind_model, strategy, schedule)
+        return run(model, wind_key(base_seed, idx[-2]), flight, schedule)
 
-    per_strategy = [jax.vmap(lambda i, f=get_strategy(name): one(i, f))(indices[s]) for s, name in enumerate(strategies)]
+    per_strategy = [jax.vmap(lambda i, c=c: one(i, c))(indices[s]) for s, c in enumerate(components)]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *per_strategy)
 
 
@@ -202,7 +197,7 @@ def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, wind_mo
 # Not shard_map: XLA's SPMD pipeline compiled the 2-device program differently from the
 # 1-device one (measured: one `exact` flight of quick.toml moved by 1.6e-11), so numbers
 # depended on the device count and differed from a Dask worker's.
-_trajectories_jit = jax.jit(_trajectories, static_argnames=("leaf_ids", "wind_model", "strategies", "schedule"))
+_trajectories_jit = jax.jit(_trajectories, static_argnames=("leaf_ids", "components", "schedule"))
 
 _compile_lock = threading.Lock()
 _executables: dict = {}
@@ -264,7 +259,7 @@ def device_calls(p: Plan, chunk: Chunk, n_devices: int | None = None):
 
     def call(device, part, compile_only=False):
         dynamic = jax.device_put((prob.model, axis_leaves, part, prob.base_seed), device)
-        program = _executable(dynamic, (leaf_ids, prob.wind_model, p.strategies, prob.schedule), device)
+        program = _executable(dynamic, (leaf_ids, p.components, prob.schedule), device)
         return program if compile_only else jax.device_get(program(*dynamic))
 
     parts = np.split(indices, len(devs), axis=1)

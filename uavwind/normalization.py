@@ -5,8 +5,9 @@ scale V_n^2/g, power scale m g V_n, density rho_bar = rho S V_n^2 / (2 m g), spa
 frequency omega V_n^2 / g, gradients and rates per normalized time (1/s times V_n/g).
 
 ``normalize(config)`` turns a validated ``Config`` into a ``Problem``: the normalized
-parameter pytree, the static time grid, the chosen wind model and strategy, and the
-scales needed to report results back in ft, s and hp.
+parameter pytree, the static time grid, the chosen wind model, strategy and sensor model
+(each component normalizes its own table through ``Scales``), and the scales needed to
+report results back in ft, s and hp.
 """
 
 from __future__ import annotations
@@ -19,12 +20,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import guidance, wind
+from . import guidance, sensors, wind
 from .aircraft import Aircraft, v_ref
 from .config import Config
 from .dynamics import FlightState
+from .flight import SENSOR_STREAM, Components, Model, Schedule
 from .guidance.base import GuidanceParams
-from .flight import Model, Schedule
 from .tracking import TrackingGains
 
 GRAVITY_FTS2 = 32.174
@@ -90,6 +91,11 @@ class Scales:
         """dW/dt [ft/s^2] -> normalized (divide by g)."""
         return fts2 / self.gravity_fts2
 
+    @staticmethod
+    def angle(degrees: float) -> float:
+        """An angle setting [deg] -> radians (headings, bounds, amplitudes)."""
+        return math.radians(degrees)
+
     def frequency(self, rad_per_ft):
         """Spatial frequency [rad/ft] -> per normalized length."""
         return rad_per_ft * self.length_ft
@@ -124,55 +130,34 @@ class Problem:
     Attributes:
         model: the parameter pytree (wind holds the *spec*; it is realized from a key).
         schedule: the static time grid.
-        wind_model: the field model (static).
-        strategy_name: the guidance strategy's registered name.
+        components: the wind model, the configured strategy and the sensor model (static).
         dtype: the floating dtype of every leaf.
         scales: the normalization, for reporting.
-        base_seed: base seed of the wind realizations.
+        base_seed: base seed of the wind realizations and sensor errors (``[wind] seed``).
         config: the resolved config it came from.
     """
 
     model: Model
     schedule: Schedule
-    wind_model: wind.WindModel
-    strategy_name: str
+    components: Components
     dtype: Any
     scales: Scales
     base_seed: int
     config: Config
 
     @property
-    def strategy(self):
-        return guidance.get(self.strategy_name)
+    def wind_model(self) -> wind.WindModel:
+        return self.components.wind_model
+
+    @property
+    def strategy(self) -> guidance.Strategy:
+        return self.components.strategy
 
 
-def _wind_spec(cfg: Config, scales: Scales):
-    name = cfg["wind"]["model"]
-    if name == "none":
-        z = jnp.zeros(3)
-        return wind.LinearWind(z, jnp.zeros((3, 3)), z)
-    if name == "uniform":
-        u = cfg["wind.uniform"]
-        return wind.LinearWind(jnp.asarray(scales.speed(jnp.asarray(u["velocity_fts"], float))), jnp.zeros((3, 3)), jnp.zeros(3))
-    if name == "linear":
-        u = cfg["wind.linear"]
-        return wind.LinearWind(
-            scales.speed(jnp.asarray(u["velocity_fts"], float)),
-            scales.per_time(jnp.asarray(u["gradient_per_s"], float)),
-            scales.acceleration(jnp.asarray(u["rate_fts2"], float)),
-        )
-    if name == "sinusoidal":
-        u = cfg["wind.sinusoidal"]
-        lo, hi = u["mean_speed_fts"]
-        return wind.SinusoidalSpec(
-            mean_speed_low=jnp.asarray(scales.speed(lo)),
-            mean_speed_high=jnp.asarray(scales.speed(hi)),
-            eps_m=jnp.asarray(u["eps_m"]),
-            eps_psi=jnp.asarray(math.radians(u["eps_psi_deg"])),
-            frequency=jnp.asarray(scales.frequency(u["frequency_rad_per_ft"])),
-            phase_rate=jnp.asarray(scales.per_time(u["phase_rate_rad_per_s"])),
-        )
-    raise KeyError(name)  # unreachable: the config's choice checker knows the registry
+def _component(kind: str, registry, cfg: Config, scales: Scales):
+    """(component, normalized parameters) of the ``[kind] model`` chosen in ``cfg``."""
+    component = registry.get(cfg[kind]["model"])
+    return component, component.normalize(cfg.data.get(f"{kind}.{component.name}", {}), scales)
 
 
 def normalize(cfg: Config) -> Problem:
@@ -187,40 +172,47 @@ def normalize(cfg: Config) -> Problem:
         k=a["k"],
         cl_min=a["cl_min"],
         cl_max=a["cl_max"],
-        bank_max=math.radians(a["bank_max_deg"]),
+        bank_max=scales.angle(a["bank_max_deg"]),
         power_min=a["power_min"],
         power_max=a["power_max"],
         v_max=scales.speed(a["v_max_fts"]),
         # NOTES 4.i: rates from the dimensional figures, per normalized time.
         power_rate=scales.per_time(a["power_rate_frac_per_s"] * a["power_max"]),
         cl_rate=scales.per_time(a["cl_rate_per_s"]),
-        bank_rate=scales.per_time(math.radians(a["bank_rate_deg_per_s"])),
+        bank_rate=scales.per_time(scales.angle(a["bank_rate_deg_per_s"])),
     )
     gains = TrackingGains(trk["k_v"], trk["k_psi"], trk["k_gamma"])
     params = GuidanceParams(
         update_interval=scales.time(gd["update_s"]),
         dv_max=scales.speed(gd["dv_max_fts"]),
-        dpsi_max=math.radians(gd["dpsi_max_deg"]),
+        dpsi_max=scales.angle(gd["dpsi_max_deg"]),
     )
     cast = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)
     aircraft = cast(aircraft)
     initial = FlightState(
         position=jnp.zeros(3, dtype),
         airspeed=v_ref(aircraft) + jnp.asarray(scales.speed(sim["initial_airspeed_offset_fts"]), dtype),
-        heading=jnp.asarray(math.radians(sim["heading_deg"]), dtype),
+        heading=jnp.asarray(scales.angle(sim["heading_deg"]), dtype),
         flight_path=jnp.zeros((), dtype),
     )
-    model = Model(aircraft, cast(gains), cast(params), cast(_wind_spec(cfg, scales)), initial)
+    wind_model, wind_spec = _component("wind", wind.WIND_MODELS, cfg, scales)
+    sensor_model, sensor_params = _component("sensors", sensors.SENSORS, cfg, scales)
+    model = Model(aircraft, cast(gains), cast(params), cast(wind_spec), initial, cast(sensor_params))
     steps_per_update = round(gd["update_s"] / sim["dt_s"])
     schedule = Schedule(
         dt=float(scales.time(sim["dt_s"])),
         steps_per_update=int(steps_per_update),
         updates=int(round(sim["duration_s"] / gd["update_s"])),
     )
-    seed = int(cfg["wind.sinusoidal"]["seed"])
-    return Problem(model, schedule, wind.get(cfg["wind"]["model"]), gd["strategy"], dtype, scales, seed, cfg)
+    components = Components(wind_model, guidance.build(gd["strategy"], gd), sensor_model)
+    return Problem(model, schedule, components, dtype, scales, int(cfg["wind"]["seed"]), cfg)
 
 
 def wind_key(base_seed: int, seed_index):
     """The key of realization ``seed_index``: depends on (base seed, index) alone."""
     return jax.random.fold_in(jax.random.key(base_seed), seed_index)
+
+
+def sensor_key(base_seed: int, seed_index):
+    """The sensor-error key of seed index ``seed_index`` (what ``flight.run`` derives)."""
+    return jax.random.fold_in(wind_key(base_seed, seed_index), SENSOR_STREAM)

@@ -88,45 +88,99 @@ def _style(name, i):
     return _STYLE.get(name, dict(ls="-", color=f"C{5 + i}"))
 
 
-def _first_of_extra_axes(ds):
-    extra = [d for d in ds["mean_power"].dims if d not in ("strategy", "frequency", "seed", "heading")]
-    note = ", ".join(f"{d} = {ds[d].values[0]:g}" for d in extra)
-    return ds.isel({d: 0 for d in extra}), note
+def grid_axes(ds) -> list[str]:
+    """The sweep's declared axes: the dimensions of ``mean_power`` other than strategy, seed and heading."""
+    return [d for d in ds["mean_power"].dims if d not in ("strategy", "seed", "heading")]
 
 
-def benefit_frequency_figure(ds, path_stem):
-    """Benefit vs wind frequency per strategy with 95 % bands; paper measure and energy-corrected."""
+def _numeric(ds, dim) -> bool:
+    return np.issubdtype(ds[dim].dtype, np.number)
+
+
+def _label(ds, dim) -> str:
+    units = ds[dim].attrs.get("units", "")
+    return f"{ds[dim].attrs.get('long_name', dim)}" + (f" [{units}]" if units not in ("", "1") else "")
+
+
+def _log_scale(values) -> bool:
+    values = np.asarray(values, dtype=float)
+    return values.size > 2 and np.all(values > 0) and values.max() / values.min() >= 100
+
+
+def _config(ds) -> dict:
+    import json
+
+    return json.loads(ds.attrs["config"])
+
+
+def _config_value(ds, dim):
+    """The config's own value of the key behind axis ``dim`` (its ``key`` attribute, else the dim)."""
+    key = ds[dim].attrs.get("key", dim)
+    sec, _, name = key.rpartition(".")
+    return _config(ds).get(sec, {}).get(name)
+
+
+def _nearest_index(ds, dim) -> int:
+    from .api import _nearest
+
+    return _nearest(list(ds[dim].values), _config_value(ds, dim))
+
+
+def benefit_figure(ds, path_stem):
+    """Benefit per strategy with 95 % bands against the sweep's first numeric axis (paper measure
+    and energy-corrected side by side); one row of panels per combination of the further
+    axes' values.  Without a numeric axis the strategies are the x axis."""
+    import itertools
+
     from . import metrics
 
-    ds, note = _first_of_extra_axes(ds)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True, constrained_layout=True)
+    axes_ = grid_axes(ds)
+    x_dim = next((d for d in axes_ if _numeric(ds, d)), None)
+    further = [d for d in axes_ if d != x_dim]
+    combos = list(itertools.product(*[range(ds.sizes[d]) for d in further])) or [()]
     titles = {"mean_power": "mean power (paper's measure)", "energy_corrected_power": "energy-corrected mean power"}
-    for ax, measure in zip(axes, metrics.MEASURES):
-        st = metrics.seed_statistics(metrics.benefit(ds, measure, "in_wind"))
-        f = ds["frequency"].values
-        for i, name in enumerate(s for s in ds["strategy"].values if s != "reference"):
-            row = st.sel(strategy=name)
-            style = _style(name, i)
-            ax.plot(f, 100 * row["mean"], label=name, lw=1.6, **style)
-            ax.fill_between(f, 100 * row["ci_low"], 100 * row["ci_high"], color=style["color"], alpha=0.15, lw=0)
-        ax.axhline(0, color="k", lw=0.6)
-        ax.set_xscale("log")
-        ax.set_xlabel("wind spatial frequency ω [rad/ft]")
-        ax.set_ylabel("benefit B against the in-wind reference [%]")
-        ax.set_title(titles[measure], fontsize=10)
-        ax.grid(alpha=0.3, which="both")
-    axes[0].legend(fontsize=8)
+    stats = {m: metrics.seed_statistics(metrics.benefit(ds, m, "in_wind")) for m in metrics.MEASURES}
+    names = [s for s in ds["strategy"].values if s != "reference"]
+    fig, grid = plt.subplots(len(combos), 2, figsize=(11, 4.2 * len(combos)), squeeze=False, constrained_layout=True)
+    for row, combo in zip(grid, combos):
+        where = dict(zip(further, combo))
+        note = ", ".join(f"{_label(ds, d)} = {ds[d].values[i]}" for d, i in where.items())
+        for ax, measure in zip(row, metrics.MEASURES):
+            st = stats[measure].isel(where)
+            for i, name in enumerate(names):
+                r = st.sel(strategy=name)
+                style = _style(name, i)
+                if x_dim is None:
+                    ax.errorbar([i], 100 * r["mean"], yerr=[[100 * (r["mean"] - r["ci_low"])], [100 * (r["ci_high"] - r["mean"])]],
+                                fmt="o", color=style["color"], label=name)
+                    continue
+                x = ds[x_dim].values
+                ax.plot(x, 100 * r["mean"], label=name, lw=1.6, **style)
+                ax.fill_between(x, 100 * r["ci_low"], 100 * r["ci_high"], color=style["color"], alpha=0.15, lw=0)
+            ax.axhline(0, color="k", lw=0.6)
+            if x_dim is None:
+                ax.set_xticks(range(len(names)), names, rotation=20, fontsize=8)
+            else:
+                if _log_scale(ds[x_dim].values):
+                    ax.set_xscale("log")
+                ax.set_xlabel(_label(ds, x_dim))
+            ax.set_ylabel("benefit B against the in-wind reference [%]")
+            ax.set_title(titles[measure] + (f"\n{note}" if note else ""), fontsize=10)
+            ax.grid(alpha=0.3, which="both")
+    grid[0][0].legend(fontsize=8)
     n = int(ds.sizes["seed"])
-    fig.suptitle(f"Benefit vs wind frequency: mean over {n} seeds, 95 % t-interval bands" + (f" ({note})" if note else ""), fontsize=10)
+    against = f" vs {_label(ds, x_dim)}" if x_dim else ""
+    fig.suptitle(f"Benefit{against}: mean over {n} seeds, 95 % t-interval bands", fontsize=10)
     return _save(fig, path_stem)
 
 
-def benefit_heading_figure(ds, path_stem, frequency=0.05):
-    """Benefit vs initial heading at the frequency nearest ``frequency`` (mean over seeds)."""
-    ds, note = _first_of_extra_axes(ds)
-    f = ds["frequency"].values
-    fi = int(np.argmin(np.abs(np.log(f / frequency))))
-    sub = ds.isel(frequency=fi)
+def benefit_heading_figure(ds, path_stem):
+    """Benefit vs initial heading (mean over seeds), on every axis at the value nearest the
+    config's own value of that key (the sample point)."""
+    where = {d: _nearest_index(ds, d) for d in grid_axes(ds)}
+    note = ", ".join(f"{_label(ds, d)} = {ds[d].values[i]:.3g}" if _numeric(ds, d) else f"{d} = {ds[d].values[i]}"
+                     for d, i in where.items())
+    sub = ds.isel(where)
     power = sub["mean_power"]
     ref = power.sel(strategy="reference")
     per = ((ref - power) / ref).mean("seed")
@@ -136,7 +190,7 @@ def benefit_heading_figure(ds, path_stem, frequency=0.05):
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xlabel("initial heading Ψ₀ [deg]")
     ax.set_ylabel("benefit against the in-wind reference [%]")
-    ax.set_title(f"Benefit vs initial heading at ω = {f[fi]:.3g} rad/ft" + (f" ({note})" if note else ""), fontsize=10)
+    ax.set_title("Benefit vs initial heading" + (f" at {note}" if note else ""), fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return _save(fig, path_stem)
@@ -163,14 +217,17 @@ def sweep_figures(directory):
     ds = open_sweep(directory)
     figs = directory / "figures"
     figs.mkdir(exist_ok=True)
-    paths = benefit_frequency_figure(ds, figs / "benefit_vs_frequency")
+    x_dim = next((d for d in grid_axes(ds) if _numeric(ds, d)), None)
+    paths = benefit_figure(ds, figs / (f"benefit_vs_{x_dim.rpartition('.')[2]}" if x_dim else "benefit"))
     paths += benefit_heading_figure(ds, figs / "benefit_vs_heading")
     npz = directory / TRAJECTORY_NPZ
     if npz.exists():
         with np.load(npz) as data:
             meta = json.loads(str(data["meta"]))
             tr = {k: data[k] for k in data.files if k != "meta"}
-        title = f"{meta['strategy']} in {meta['wind']} wind, ω = {meta['frequency_rad_per_ft']:.3g} rad/ft, Ψ₀ = {meta['heading_deg']:g}°, seed {meta['seed']}"
+        point = ", ".join(f"{k.rpartition('.')[2]} = {v:.3g}" if isinstance(v, float) else f"{k.rpartition('.')[2]} = {v}"
+                          for k, v in meta.items() if k not in ("strategy", "wind", "seed", "mean_power"))
+        title = f"{meta['strategy']} in {meta['wind']} wind, {point}, seed {meta['seed']}"
         for ext in ("png", "pdf"):
             paths.append(_trajectory_figure(tr, title, figs / f"trajectory.{ext}"))
     return paths

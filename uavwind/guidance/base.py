@@ -1,25 +1,35 @@
 """The interface every guidance strategy implements, and the strategy registry.
 
-A strategy is a pure function
+A strategy is an immutable object (a frozen dataclass: hashable, so it is a static argument
+of the compiled flight) with two pure methods, as optax's ``(init, update)`` pairs:
 
-    strategy(measured: FlightState, wind: WindSample, context: GuidanceContext)
-        -> (Command, GuidanceEvents)
+    init(context) -> state
+    update(measurement, state, context) -> (Command, state, GuidanceEvents)
 
-called once per update interval with the in-situ measurement (the aircraft's own state
-and the wind sample at its position), never the wind field itself.  Adding a strategy is
-writing one such function and decorating it with ``@register("name")``.
+``update`` runs once per update interval with the ``sensors.Measurement`` (the measured
+flight state and wind sample), never the wind field or the true state; its state (a plan,
+a filter, a count) rides in the flight's scan carry.  A strategy's options are its fields;
+its ``OPTIONS`` say which ``[guidance]`` key sets which field (``configure``).  A stateless strategy is a plain function
+
+    fn(measurement, context) -> (Command, GuidanceEvents)
+
+and ``register`` wraps it (``Stateless``).  Adding a strategy is writing one such function
+or class and registering it once: ``@register("name")`` or ``register("name", Strategy(...))``.
 """
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Callable, ClassVar, Mapping, NamedTuple
 
 import jax.numpy as jnp
 
 from ..aircraft import Aircraft
-from ..dynamics import FlightState
+from ..config import ConfigError, Key
+from ..registry import Registry
+from ..sensors import Measurement
 from ..tracking import Command
-from ..wind.base import WindSample
 
 
 class GuidanceParams(NamedTuple):
@@ -37,7 +47,7 @@ class GuidanceParams(NamedTuple):
 
 
 class GuidanceContext(NamedTuple):
-    """What a strategy may use beside the measurement.
+    """What a strategy may use beside the measurement and its state.
 
     Attributes:
         aircraft: the aircraft model.
@@ -71,31 +81,85 @@ class GuidanceEvents(NamedTuple):
         return cls(false, false, false, false)
 
 
-Strategy = Callable[[FlightState, WindSample, GuidanceContext], tuple[Command, GuidanceEvents]]
+class Strategy:
+    """Base of the guidance strategies (module docstring).  Subclasses are frozen dataclasses.
 
-STRATEGIES: dict[str, Strategy] = {}
+    ``OPTIONS`` maps ``[guidance]`` key names to ``(field name, config.Key)``: the key (with
+    its default) sets the field; a key shared by several strategies is one ``Key`` object.
+    """
+
+    OPTIONS: ClassVar[Mapping[str, tuple[str, Key]]] = {}
+
+    def init(self, context: GuidanceContext) -> Any:
+        """The state before the first update (default: none)."""
+        del context
+        return ()
+
+    def update(self, measurement: Measurement, state, context: GuidanceContext):
+        """``(Command, state, GuidanceEvents)`` for this update."""
+        raise NotImplementedError
+
+    def configure(self, table: Mapping[str, Any]) -> "Strategy":
+        """This strategy with its ``OPTIONS`` fields set from the ``[guidance]`` table
+        (lists become tuples, so the strategy stays hashable)."""
+        if not self.OPTIONS:
+            return self
+        static = lambda v: tuple(v) if isinstance(v, list) else v
+        return dataclasses.replace(self, **{field: static(table[key]) for key, (field, _) in self.OPTIONS.items()})
 
 
-def register(name: str):
-    """Decorator: make a strategy available as ``[guidance] strategy = name``."""
+@dataclass(frozen=True)
+class Stateless(Strategy):
+    """A strategy from a function ``fn(measurement, context) -> (Command, GuidanceEvents)``."""
 
-    def decorate(fn: Strategy) -> Strategy:
-        STRATEGIES[name] = fn
-        return fn
+    fn: Callable[[Measurement, GuidanceContext], tuple]
 
-    return decorate
+    def update(self, measurement, state, context):
+        command, events = self.fn(measurement, context)
+        return command, state, events
+
+
+STRATEGIES: Registry[Strategy] = Registry("strategy")
+
+
+def register(name: str, strategy: "Strategy | Callable | None" = None):
+    """Make a strategy available as ``[guidance] strategy = name``.
+
+    ``strategy`` is a ``Strategy`` (its field values the defaults) or a stateless function;
+    without it, a decorator.  Returns the registered ``Strategy``.
+    """
+
+    def add(obj):
+        return STRATEGIES.register(name, obj if isinstance(obj, Strategy) else Stateless(obj))
+
+    return add if strategy is None else add(strategy)
 
 
 def get(name: str) -> Strategy:
-    """The registered strategy called ``name``."""
+    """The registered strategy called ``name`` (with its default options)."""
+    return STRATEGIES.get(name)
+
+
+def build(name: str, table: Mapping[str, Any]) -> Strategy:
+    """The strategy ``name`` configured from a validated ``[guidance]`` table."""
     try:
-        return STRATEGIES[name]
-    except KeyError:
-        raise KeyError(f"unknown strategy {name!r}; allowed: {sorted(STRATEGIES)}") from None
+        return get(name).configure(table)
+    except ValueError as e:  # an option that does not fit this strategy (e.g. grid size per axis)
+        raise ConfigError(f"[guidance] strategy {name!r}: {e}") from None
+
+
+def option_keys() -> dict[str, Key]:
+    """The ``[guidance]`` keys that the registered strategies read (for the config schema)."""
+    out: dict[str, Key] = {}
+    for name, strategy in STRATEGIES.items():
+        for key, (_, spec) in strategy.OPTIONS.items():
+            if out.setdefault(key, spec) is not spec:
+                raise ValueError(f"strategy {name!r} declares [guidance] {key} differently from another strategy")
+    return out
 
 
 @register("reference")
-def reference(measured: FlightState, wind: WindSample, context: GuidanceContext):
+def reference(measurement: Measurement, context: GuidanceContext):
     """Scenario-0: fly V_ref at the initial heading, whatever the wind."""
-    del measured, wind
+    del measurement
     return context.reference, GuidanceEvents.none()

@@ -1,20 +1,28 @@
 """What every wind field returns, and the registry of field models.
 
-A wind model is a pair of pure functions:
+A wind model is one module that defines
 
+* its settings: ``keys``, the ``[wind.NAME]`` config table (``config.Key`` each, with
+  defaults), and ``check(table) -> [(key, value, allowed)]`` for rules across its keys;
+* ``normalize(table, scales) -> spec``: the dimensional table to a pytree of normalized
+  settings (through ``normalization.Scales``, the only place units are converted);
 * ``realize(spec, key) -> params``: draws the random parameters of one realization
-  (deterministic fields ignore ``key``).  ``spec`` holds the normalized settings.
+  (deterministic fields ignore ``key``);
 * ``sample(params, position, time) -> WindSample``: the wind vector, its spatial
-  gradient and its partial time derivative at one point, in closed form.
+  gradient and its partial time derivative at one point, in closed form;
 
-Adding a model is adding one module with these two functions and one ``register`` call.
+and registers them once: ``register(WindModel("name", ...))``.  Nothing else in uavwind
+names a model: the config, the normalization and the sweep find it in ``WIND_MODELS``.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, NamedTuple
 
 import jax.numpy as jnp
+
+from ..registry import Registry
 
 
 def ordered_sum(terms):
@@ -56,27 +64,41 @@ class WindSample(NamedTuple):
     rate: jnp.ndarray
 
 
-class WindModel(NamedTuple):
-    """A named wind-field model: ``realize`` draws parameters, ``sample`` evaluates them."""
+def _no_rules(table: Mapping[str, Any]) -> list:
+    del table
+    return []
+
+
+@dataclass(frozen=True, eq=False)
+class WindModel:
+    """A named wind-field model (module docstring).  Compared by identity, so it can be a
+    static argument of a compiled flight.
+
+    Attributes:
+        name: the ``[wind] model`` value.
+        realize: ``(spec, key) -> params``.
+        sample: ``(params, position, time) -> WindSample``.
+        normalize: ``(table, scales) -> spec``.
+        keys: the ``[wind.NAME]`` table's keys (``config.Key``), in README order.
+        check: cross-key rules of the table.
+    """
 
     name: str
     realize: Callable[[Any, Any], Any]
     sample: Callable[[Any, jnp.ndarray, jnp.ndarray], WindSample]
-    random: bool
+    normalize: Callable[[Mapping[str, Any], Any], Any]
+    keys: Mapping[str, Any] = field(default_factory=dict)
+    check: Callable[[Mapping[str, Any]], list] = _no_rules
 
 
-WIND_MODELS: dict[str, WindModel] = {}
+WIND_MODELS: Registry[WindModel] = Registry("wind model")
 
 
 def register(model: WindModel) -> WindModel:
     """Make ``model`` available by name in configs (``[wind] model = NAME``)."""
-    WIND_MODELS[model.name] = model
-    return model
+    return WIND_MODELS.register(model.name, model)
 
 
 def get(name: str) -> WindModel:
     """The registered wind model called ``name``."""
-    try:
-        return WIND_MODELS[name]
-    except KeyError:
-        raise KeyError(f"unknown wind model {name!r}; allowed: {sorted(WIND_MODELS)}") from None
+    return WIND_MODELS.get(name)

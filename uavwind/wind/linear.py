@@ -2,7 +2,7 @@
 
 linear: W(r, t) = W_0 + G r + Wdot t, constant gradient G and rate Wdot, the paper's local
 (constant-gradient) assumption made global.  ``uniform`` is the G = 0, Wdot = 0 case and
-``none`` additionally has W_0 = 0; both reuse the same sample function.
+``none`` additionally has W_0 = 0; all three are this one field, with fewer settings.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from ..config import matrix, vector
 from .base import WindModel, WindSample, matvec, register
 
 
@@ -34,6 +35,27 @@ def sample(params: LinearWind, position, time) -> WindSample:
     return WindSample(velocity, params.gradient, params.rate)
 
 
-LINEAR = register(WindModel("linear", realize, sample, random=False))
-UNIFORM = register(WindModel("uniform", realize, sample, random=False))
-NONE = register(WindModel("none", realize, sample, random=False))
+def _spec(velocity_fts=(0.0, 0.0, 0.0), gradient_per_s=None, rate_fts2=None, *, scales) -> LinearWind:
+    """The normalized field of dimensional W_0 [ft/s], G [1/s] and Wdot [ft/s^2] (zero if omitted)."""
+    velocity = jnp.asarray(scales.speed(jnp.asarray(velocity_fts, float)))
+    gradient = jnp.zeros((3, 3)) if gradient_per_s is None else scales.per_time(jnp.asarray(gradient_per_s, float))
+    rate = jnp.zeros(3) if rate_fts2 is None else scales.acceleration(jnp.asarray(rate_fts2, float))
+    return LinearWind(velocity, gradient, rate)
+
+
+_VELOCITY = "velocity_fts"
+LINEAR = register(WindModel(
+    "linear", realize, sample, lambda table, scales: _spec(**table, scales=scales),
+    keys={
+        _VELOCITY: vector("wind at the origin at t = 0 [ft/s]", 3, example="[0.0, 0.0, 0.0]", default=[0.0, 0.0, 0.0]),
+        "gradient_per_s": matrix("gradient dW_i/dx_j, rows i = (x, y, h) [1/s]", 3, example="[[0,4.784e-3,0],[0,0,0],[0,0,0]]",
+                                 default=[[0.0] * 3 for _ in range(3)]),
+        "rate_fts2": vector("time rate dW/dt at a fixed point [ft/s^2]", 3, example="[0.0, 0.0, 0.0]", default=[0.0, 0.0, 0.0]),
+    },
+))
+UNIFORM = register(WindModel(
+    "uniform", realize, sample, lambda table, scales: _spec(table[_VELOCITY], scales=scales),
+    keys={_VELOCITY: vector("constant wind (W_x east, W_y north, W_h up) [ft/s]", 3, example="[0.0, 20.0, 0.0]",
+                            default=[0.0, 20.0, 0.0])},
+))
+NONE = register(WindModel("none", realize, sample, lambda table, scales: _spec(scales=scales)))

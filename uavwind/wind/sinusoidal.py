@@ -18,6 +18,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..config import number, vector
 from ..trig import sincos
 from .base import WindModel, WindSample, dot, register
 
@@ -109,4 +110,34 @@ def sample(params: SinusoidalWind, position, time) -> WindSample:
     return WindSample(velocity, gradient, rate)
 
 
-SINUSOIDAL = register(WindModel("sinusoidal", realize, sample, random=True))
+KEYS = {
+    "mean_speed_fts": vector("range [low, high] of the mean wind speed W_m, drawn uniformly per seed [ft/s]", 2,
+                             example="[10.0, 30.0]", default=[10.0, 30.0]),
+    "eps_m": number("relative amplitude of the speed modulation", 0, example="0.3", default=0.3),
+    "eps_psi_deg": number("amplitude of the direction modulation [deg]", 0, example="20.0", default=20.0),
+    "frequency_rad_per_ft": number("spatial frequency omega [rad/ft]", 0, lo_open=True, example="0.05", default=0.05,
+                                   dim="frequency"),
+    "phase_rate_rad_per_s": number("drift rate of the phases in time (0: frozen field) [rad/s]", example="0.0", default=0.0),
+}
+
+
+def check(table) -> list:
+    """The mean-speed range is [low, high] with 0 <= low <= high."""
+    lo, hi = table["mean_speed_fts"]
+    return [] if 0 <= lo <= hi else [("mean_speed_fts", [lo, hi], "[low, high] with 0 <= low <= high")]
+
+
+def normalize(table, scales) -> SinusoidalSpec:
+    """The normalized spec of the ``[wind.sinusoidal]`` table (NOTES section 1)."""
+    lo, hi = table["mean_speed_fts"]
+    return SinusoidalSpec(
+        mean_speed_low=jnp.asarray(scales.speed(lo)),
+        mean_speed_high=jnp.asarray(scales.speed(hi)),
+        eps_m=jnp.asarray(table["eps_m"]),
+        eps_psi=jnp.asarray(scales.angle(table["eps_psi_deg"])),
+        frequency=jnp.asarray(scales.frequency(table["frequency_rad_per_ft"])),
+        phase_rate=jnp.asarray(scales.per_time(table["phase_rate_rad_per_s"])),
+    )
+
+
+SINUSOIDAL = register(WindModel("sinusoidal", realize, sample, normalize, KEYS, check))

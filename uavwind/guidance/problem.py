@@ -1,0 +1,127 @@
+"""The one-step problem of an update: choose the command adjustment that minimizes the
+projected power I over the allowed box (NOTES section 3).
+
+The adjustment is delta = (dV, dPsi) (``DECISIONS``); a strategy decides over a subset of
+it, its ``axes`` (airspeed only: ``(0,)``; both: ``(0, 1)``), and the other coordinates are
+held at zero.  Solvers work in box-scaled coordinates u = delta[axes] / (dv_max, dpsi_max)[axes],
+which makes the small linear systems well conditioned whatever the units.  The problem
+offers the decision vector's box, ``power(u)`` and ``second_order(u)``: the closed form of
+``second_order.derivatives`` as the fast path, ``jax.grad``/``jax.hessian`` of ``power``
+with ``autodiff`` (the same numbers to round-off, for any problem).
+
+The final command clips the whole delta, held coordinates included, to the adjustment box
+and the speed bounds (``command``): a flight below V_min is commanded back above it by
+every strategy.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ..aircraft import v_min
+from ..sensors import Measurement
+from ..tracking import Command
+from .base import GuidanceContext, GuidanceEvents
+from .projected_power import LevelWind, projected_power, projection_is_singular
+from .second_order import derivatives
+
+DECISIONS = ("airspeed", "heading")
+
+
+class OneStepProblem:
+    """The one-step problem at one update (module docstring).
+
+    Args:
+        measurement: the measured state and wind sample.
+        context: aircraft, guidance settings and reference command.
+        axes: the decision coordinates (indices into ``DECISIONS``), a static tuple.
+        autodiff: second-order terms by jax.grad/jax.hessian instead of the closed form.
+    """
+
+    def __init__(self, measurement: Measurement, context: GuidanceContext, axes=(0, 1), autodiff: bool = False):
+        self.v0, self.psi0 = measurement.state.airspeed, measurement.state.heading
+        self.wind = LevelWind.of(measurement.wind)
+        self.ctx = context
+        self.axes = tuple(axes)
+        self.autodiff = autodiff
+        p, ac = context.params, context.aircraft
+        self.full_scale = jnp.stack([p.dv_max, p.dpsi_max])
+        # The allowed dV keeps V_c in [V_min, V_max] (collapses to a bound when V0 is far out).
+        self.lower = jnp.stack([jnp.clip(v_min(ac) - self.v0, -p.dv_max, p.dv_max), -p.dpsi_max])
+        self.upper = jnp.stack([jnp.clip(ac.v_max - self.v0, -p.dv_max, p.dv_max), p.dpsi_max])
+        self.singular_projection = projection_is_singular(self.wind, p.update_interval)
+
+    @property
+    def size(self) -> int:
+        """The dimension n of the decision vector u."""
+        return len(self.axes)
+
+    @property
+    def dtype(self):
+        return jnp.result_type(self.v0)
+
+    def _restrict(self, full):
+        """The decision coordinates of a full (len(DECISIONS),) vector."""
+        return jnp.stack([full[i] for i in self.axes])
+
+    @property
+    def scale(self):
+        return self._restrict(self.full_scale)
+
+    @property
+    def bounds(self):
+        """(lo, hi): the box of u."""
+        return self._restrict(self.lower) / self.scale, self._restrict(self.upper) / self.scale
+
+    def zero(self):
+        return jnp.zeros(self.size, self.dtype)
+
+    def delta(self, u):
+        """The full adjustment (dV, dPsi) of u (held coordinates 0)."""
+        zero = jnp.zeros((), self.dtype)
+        return jnp.stack([u[self.axes.index(i)] * self.full_scale[i] if i in self.axes else zero for i in range(len(DECISIONS))])
+
+    def clip(self, delta):
+        """``delta`` clipped to the adjustment box and the speed bounds."""
+        return jnp.clip(delta, self.lower, self.upper)
+
+    def clip_u(self, u):
+        """u projected onto the box (through the full delta, as the command is)."""
+        return self._restrict(self.clip(self.delta(u))) / self.scale
+
+    def power(self, u):
+        """The projected power I at u (Eq. minPbar3 at t0 + Delta t)."""
+        p = self.ctx.params
+        return projected_power(self.delta(u), self.v0, self.psi0, self.wind, self.ctx.aircraft, p.update_interval)
+
+    def second_order(self, u):
+        """(I, gradient, Hessian) with respect to u: the closed form, or autodiff."""
+        if self.autodiff:
+            return self.power(u), jax.grad(self.power)(u), jax.hessian(self.power)(u)
+        p = self.ctx.params
+        so = derivatives(self.delta(u), self.v0, self.psi0, self.wind, self.ctx.aircraft, p.update_interval)
+        # Chain rule on the scaling, then the decision coordinates' entries.
+        g = so.gradient * self.full_scale
+        h = so.hessian * jnp.outer(self.full_scale, self.full_scale)
+        return so.value, self._restrict(g), jnp.stack([self._restrict(h[i]) for i in self.axes])
+
+    def command(self, delta, not_positive_definite, fallback):
+        """The clipped command for ``delta`` and the update's events.
+
+        A non-finite ``delta`` or a singular projection keeps the current command (counted
+        as a fallback).
+        """
+        finite = jnp.all(jnp.isfinite(delta))
+        delta = jnp.where(finite & ~self.singular_projection, delta, jnp.zeros_like(delta))
+        fallback = fallback | ~finite | self.singular_projection
+        clipped = self.clip(delta)
+        was_clipped = jnp.any(clipped != delta)
+        command = Command(self.v0 + clipped[0], self.psi0 + clipped[1], jnp.zeros_like(self.v0))
+        events = GuidanceEvents(
+            not_positive_definite=jnp.asarray(not_positive_definite),
+            clipped=was_clipped,
+            fallback=jnp.asarray(fallback),
+            singular_projection=self.singular_projection,
+        )
+        return command, events

@@ -1,0 +1,90 @@
+"""The measurement stage: what a guidance strategy sees of the true state and the true wind.
+
+Inside a flight the data flow one way (ARCHITECTURE.md): the wind model samples the true
+field at the true position, a sensor model turns the true state and wind sample into a
+``Measurement``, and only the measurement reaches the strategy.  A sensor model is one
+module that defines
+
+* ``keys``: its ``[sensors.NAME]`` config table (``config.Key`` each, with defaults) and
+  ``check(table) -> [(key, value, allowed)]`` for rules across them;
+* ``normalize(table, scales) -> params``: the dimensional settings as a normalized pytree;
+* ``measure(key, state, wind, params) -> Measurement``: pure, its randomness from ``key``;
+
+and registers them once with ``register(SensorModel(...))``.
+
+Keys.  Every flight of seed index i has a sensor key derived from (base seed, i) alone
+(``normalization.sensor_key``), and the update at step k uses ``fold_in(that key, k)``, so
+every strategy flown at one grid point sees the same sensor errors at the same times
+(common random numbers hold for sensors as for the wind).
+
+``exact`` (the default) hands the true values through unchanged, so results with it are
+those of a flight without a measurement stage, bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, NamedTuple
+
+from .dynamics import FlightState
+from .registry import Registry
+from .wind.base import WindSample
+
+
+class Measurement(NamedTuple):
+    """What a strategy receives at an update (normalized, like the true values).
+
+    Attributes:
+        state: the measured flight state (position, airspeed, heading, flight path).
+        wind: the measured in-situ wind sample (vector, 3x3 gradient, time rate).
+    """
+
+    state: FlightState
+    wind: WindSample
+
+
+def _no_rules(table: Mapping[str, Any]) -> list:
+    del table
+    return []
+
+
+@dataclass(frozen=True, eq=False)
+class SensorModel:
+    """A named sensor model (module docstring).  Compared by identity, so it can be a static
+    argument of a compiled flight.
+
+    Attributes:
+        name: the ``[sensors] model`` value.
+        measure: ``(key, state, wind, params) -> Measurement``.
+        normalize: ``(table, scales) -> params`` (a pytree; ``()`` for none).
+        keys: the ``[sensors.NAME]`` table's keys (``config.Key``).
+        check: cross-key rules of the table.
+    """
+
+    name: str
+    measure: Callable[[Any, FlightState, WindSample, Any], Measurement]
+    normalize: Callable[[Mapping[str, Any], Any], Any]
+    keys: Mapping[str, Any] = field(default_factory=dict)
+    check: Callable[[Mapping[str, Any]], list] = _no_rules
+
+
+SENSORS: Registry[SensorModel] = Registry("sensor model")
+
+
+def register(model: SensorModel) -> SensorModel:
+    """Make ``model`` available by name in configs (``[sensors] model = NAME``)."""
+    return SENSORS.register(model.name, model)
+
+
+def get(name: str) -> SensorModel:
+    """The registered sensor model called ``name``."""
+    return SENSORS.get(name)
+
+
+def exact(key, state: FlightState, wind: WindSample, params) -> Measurement:
+    """Perfect sensors: the strategy sees the true state and the true wind sample."""
+    del key, params
+    return Measurement(state, wind)
+
+
+EXACT = register(SensorModel("exact", exact, lambda table, scales: ()))
