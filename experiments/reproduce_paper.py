@@ -27,9 +27,9 @@ from uavwind.config import parse_assignment
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 SHEAR = {"wind.model": "linear", "wind.linear.gradient_per_s": [[0.0, 4.784e-3, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
-         "sweep.frequencies_rad_per_ft": [0.05], "sweep.seeds": 1}
+         "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [0.05], "sweep.seeds": 1}
 UNIFORM = {"wind.model": "uniform", "wind.uniform.velocity_fts": [0.0, 20.0, 0.0],
-           "sweep.frequencies_rad_per_ft": [0.05], "sweep.seeds": 1}
+           "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [0.05], "sweep.seeds": 1}
 
 
 def pct(x):

@@ -24,7 +24,7 @@ import pytest
 import uavwind  # noqa: F401  (enables float64)
 from uavwind import api
 from uavwind.aircraft import Aircraft
-from uavwind.guidance.base import GuidanceEvents
+from uavwind.guidance.base import GuidanceEvents, Stateless, Strategy
 from uavwind.tracking import Command
 
 REPO = Path(__file__).resolve().parent.parent
@@ -85,7 +85,8 @@ def run_cached(strategy, config: str, overrides: dict | None = None, record: boo
     key = (strategy, config, _freeze(overrides or {}), record)
     if key not in _RUN_CACHE:
         prob = api.problem(str(CONFIGS / config), dict(overrides or {}))
-        out = api.run_jit(prob.model, jax.random.key(0), prob.wind_model, strategy, prob.schedule, record)
+        components = prob.components._replace(strategy=strategy if isinstance(strategy, Strategy) else Stateless(strategy))
+        out = api.run_jit(prob.model, jax.random.key(0), components, prob.schedule, record)
         out = jax.device_get(out)
         _RUN_CACHE[key] = (prob,) + (tuple(out) if record else (out,))
     return _RUN_CACHE[key]
@@ -162,22 +163,23 @@ def random_linear_wind(rng: np.random.Generator, dtype=jnp.float64, scale=0.1):
 
 
 # ---------------------------------------------------------------- custom strategies
-# Passed straight to ``api.run_jit`` (a strategy is any pure callable); module-level objects so
-# that the compiled flight is shared by every test that uses them.
+# Stateless strategies (``fn(measurement, context)``) flown through ``api.run_jit``; module-level
+# objects so that the compiled flight is shared by every test that uses them.
 
 HEADING_STEP = math.radians(10.0)
 GAMMA_STEP = math.radians(2.0)
 
 
-def step_strategy(measured, wind_sample, context):
+def step_strategy(measurement, context):
     """A heading step of +10 deg and a flight-path step of +2 deg from the reference command."""
     ref = context.reference
     return Command(ref.airspeed, ref.heading + HEADING_STEP, ref.flight_path + GAMMA_STEP), GuidanceEvents.none()
 
 
-def bang_strategy(measured, wind_sample, context):
+def bang_strategy(measurement, context):
     """Alternating +-12 ft/s airspeed and +-60 deg heading commands: drives every limit."""
     ref = context.reference
+    measured = measurement.state
     dv = 12.0 / V_N_FTS
     v = jnp.where(measured.airspeed < ref.airspeed, ref.airspeed + dv, ref.airspeed - dv)
     psi = jnp.where(measured.heading > ref.heading, ref.heading - math.radians(60), ref.heading + math.radians(60))

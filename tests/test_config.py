@@ -11,7 +11,7 @@ import pytest
 
 from conftest import CONFIGS, REPO
 from uavwind import cli, config
-from uavwind.config import SCHEMA, ConfigError, load, parse_assignment
+from uavwind.config import ConfigError, load, parse_assignment, schema
 
 BASE = CONFIGS / "scaneagle.toml"
 
@@ -60,7 +60,13 @@ BAD_CONFIGS = [
     ("duration-not-multiple", "[simulation]\nduration_s = 10.0\n", ["duration_s", "10.0", "whole multiple", "update_s"]),
     ("bank-over-90", "[aircraft]\nbank_max_deg = 90.0\n", ["bank_max_deg", "90.0", "< 90"]),
     ("vector-length", "[wind.uniform]\nvelocity_fts = [1.0, 2.0]\n", ["[wind.uniform]", "velocity_fts", "[1.0, 2.0]", "a list of 3 numbers"]),
-    ("seed-float", "[wind.sinusoidal]\nseed = 1.5\n", ["seed", "1.5", "an integer"]),
+    ("seed-float", "[wind]\nseed = 1.5\n", ["seed", "1.5", "an integer"]),
+    ("seed-moved", "[wind.sinusoidal]\nseed = 1\n", ["[wind.sinusoidal] seed", "moved to [wind] seed"]),
+    ("frequencies-moved", "[sweep]\nfrequencies_rad_per_ft = [0.01]\n", ["frequencies_rad_per_ft", "moved to [sweep] axes"]),
+    ("axis-unknown-key", '[sweep]\naxes = {"wind.sinusoidal.nope" = [1.0]}\n', ["axes", "wind.sinusoidal.nope"]),
+    ("axis-bad-value", '[sweep]\naxes = {"wind.sinusoidal.eps_m" = [0.1, -1.0]}\n', ["wind.sinusoidal.eps_m", ">= 0", "-1.0"]),
+    ("axis-duplicates", '[sweep]\naxes = {"wind.sinusoidal.eps_m" = [0.1, 0.1]}\n', ["wind.sinusoidal.eps_m", "distinct"]),
+    ("exact-grid", "[guidance]\nexact_grid = [9]\nstrategy = \"exact\"\n", ["exact_grid", "2 integers"]),
     ("unknown-wind-model", '[wind]\nmodel = "tornado"\n', ["[wind]", "model", "'tornado'", "one of", *(f"'{m}'" for m in ["linear", "none", "sinusoidal", "uniform"])]),
     ("unknown-strategy", '[guidance]\nstrategy = "magic"\n', ["[guidance]", "strategy", "'magic'", "one of", "'reference'"]),
     ("top-level-key", "duration_s = 10.0\n", ["duration_s", "not allowed", "extends"]),
@@ -163,8 +169,8 @@ def test_extends_overrides_one_key_and_inherits_the_rest(tmp_path):
     child = load(_write(tmp_path, "child.toml", "[aircraft]\nweight_lb = 50.0\n"))
     assert child["aircraft"]["weight_lb"] == 50.0
     assert base["aircraft"]["weight_lb"] == 44.0
-    for section in SCHEMA:
-        for key in SCHEMA[section]:
+    for section in base.data:
+        for key in base[section]:
             if (section, key) != ("aircraft", "weight_lb"):
                 assert child[section][key] == base[section][key], (section, key)
 
@@ -211,7 +217,7 @@ def test_extends_of_a_dict_config():
         ("simulation.dtype=float32", ("simulation.dtype", "float32")),
         ("wind.model=none", ("wind.model", "none")),
         (" wind.linear.rate_fts2 = [1, 0, 0.5] ", ("wind.linear.rate_fts2", [1, 0, 0.5])),
-        ("wind.sinusoidal.seed=7", ("wind.sinusoidal.seed", 7)),
+        ("wind.seed=7", ("wind.seed", 7)),
     ],
 )
 def test_parse_assignment(text, expected):
@@ -241,12 +247,12 @@ def test_config_round_trips_through_to_dict():
 
 
 def test_readme_documents_every_config_key():
-    """Every section and key of SCHEMA appears in README.md (as `key` or section.key)."""
+    """Every section and key of the schema appears in README.md (as `key` or section.key)."""
     readme = REPO / "README.md"
     assert readme.exists(), "README.md is missing"
     text = readme.read_text()
     missing = []
-    for section, keys in SCHEMA.items():
+    for section, keys in schema().items():
         if f"[{section}]" not in text and f"`{section}`" not in text:
             missing.append(f"[{section}]")
         for key in keys:

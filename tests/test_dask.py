@@ -59,7 +59,7 @@ def test_workers_have_one_device_and_no_fma(cluster):
 
 
 def test_other_chunking_on_dask_matches_local(quick_local, cluster):
-    ds = api.sweep(QUICK, {"sweep.frequencies_per_chunk": 2}, backend="dask", scheduler=cluster.scheduler_address,
+    ds = api.sweep(QUICK, {"sweep.values_per_chunk": 2}, backend="dask", scheduler=cluster.scheduler_address,
                    progress="quiet")
     assert ds.attrs["chunks"] == 3  # 5 frequencies in blocks of 2
     assert_identical(ds, quick_local)

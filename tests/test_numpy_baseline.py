@@ -16,7 +16,7 @@ from uavwind import bench
 @pytest.fixture(scope="module")
 def small_plan():
     return bench._workload(True, **{"simulation.duration_s": 40.0, "sweep.headings_deg": [0.0, 100.0, 230.0],
-                                    "sweep.frequencies_rad_per_ft": [2e-4, 2e-3]})
+                                    "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [2e-4, 2e-3]})
 
 
 @pytest.mark.parametrize("strategy_index", [0, 1, 2])

@@ -31,9 +31,9 @@ QUICK = CONFIGS / "quick.toml"
 FAULT = {
     "sweep.strategies": ["reference", "airspeed+heading"],
     "sweep.headings_deg": [30.0 * i for i in range(12)],
-    "sweep.frequencies_rad_per_ft": [1e-3, 5e-3, 2e-2, 5e-2],
+    "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-3, 5e-3, 2e-2, 5e-2],
     "sweep.seeds": 2,
-    "sweep.frequencies_per_chunk": 1,
+    "sweep.values_per_chunk": 1,
 }
 CHUNKS = 4
 

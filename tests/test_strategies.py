@@ -26,6 +26,7 @@ from uavwind.dynamics import FlightState
 from uavwind.flight import reference_command
 from uavwind.guidance import STRATEGIES, LevelWind, projected_power
 from uavwind.guidance.base import GuidanceContext
+from uavwind.sensors import Measurement
 from uavwind.wind.base import WindSample
 
 CONFIG = "configs/scaneagle.toml"
@@ -37,10 +38,9 @@ SHEAR_A = 0.02  # NOTES 6: W_x = a y, a = 0.02 normalized
 V_N_FTS = 134.5  # NOTES 1
 
 
-def test_registry_lists_the_six_strategies():
-    # the six of the paper and the safeguards, plus the paper's two steps with autodiff T1/T2
-    # (registered for ``uavwind bench``)
-    assert sorted(STRATEGIES) == sorted(NAMES + ["airspeed/autodiff", "airspeed+heading/autodiff"])
+def test_registry_holds_the_six_strategies():
+    # the paper's four and the two safeguards; other modules (tests) may register more
+    assert set(NAMES) <= set(STRATEGIES)
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -79,8 +79,18 @@ def sample(velocity=(0.0, 0.0), gradient=((0.0, 0.0), (0.0, 0.0)), rate=(0.0, 0.
     )
 
 
-_SINGLE = {n: jax.jit(STRATEGIES[n]) for n in NAMES}
-_BATCH = {n: jax.jit(jax.vmap(STRATEGIES[n], in_axes=(0, 0, None))) for n in NAMES}
+def _stateless(strategy):
+    """(measured state, wind sample, context) -> (command, events) of a registered strategy."""
+
+    def call(measured, wind, ctx):
+        command, _, events = strategy.update(Measurement(measured, wind), strategy.init(ctx), ctx)
+        return command, events
+
+    return call
+
+
+_SINGLE = {n: jax.jit(_stateless(STRATEGIES[n])) for n in NAMES}
+_BATCH = {n: jax.jit(jax.vmap(_stateless(STRATEGIES[n]), in_axes=(0, 0, None))) for n in NAMES}
 
 
 def call(name, measured, wind, ctx, batched=False):

@@ -24,9 +24,9 @@ SMALL = {
     "simulation.duration_s": 40.0,
     "sweep.strategies": ["reference", "airspeed+heading"],
     "sweep.headings_deg": [0.0, 120.0],
-    "sweep.frequencies_rad_per_ft": [1e-3, 2e-2],
+    "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-3, 2e-2],
     "sweep.seeds": 2,
-    "sweep.frequencies_per_chunk": 1,
+    "sweep.values_per_chunk": 1,
 }
 
 
@@ -54,7 +54,7 @@ def test_sweep_equals_single_flights(small_sweep):
 
 def test_chunking_does_not_change_numbers(small_sweep):
     ds, _ = small_sweep
-    other = api.sweep(QUICK, {**SMALL, "sweep.frequencies_per_chunk": 2}, progress="quiet")
+    other = api.sweep(QUICK, {**SMALL, "sweep.values_per_chunk": 2}, progress="quiet")
     for name in ("mean_power", "energy_corrected_power", "guidance_events", "final_heading_deg"):
         np.testing.assert_array_equal(other[name].values, ds[name].values)
 
@@ -115,7 +115,7 @@ def test_uniform_wind_gives_zero_benefit():
     ds = api.sweep(
         QUICK,
         {**SMALL, "wind.model": "uniform", "wind.uniform.velocity_fts": [12.0, -20.0, 0.0],
-         "sweep.frequencies_rad_per_ft": [1e-3], "sweep.strategies": ["reference", "airspeed+heading"]},
+         "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-3], "sweep.strategies": ["reference", "airspeed+heading"]},
         progress="quiet",
     )
     b = metrics.benefit(ds, "mean_power", "in_wind")
@@ -165,7 +165,7 @@ def test_exclusion_rule_is_paired():
     "override, needle",
     [
         ({"sweep.headings_deg": []}, "headings_deg"),
-        ({"sweep.frequencies_rad_per_ft": [0.01, 0.0]}, "frequencies_rad_per_ft"),
+        ({"sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [0.01, 0.0]}, "frequencies_rad_per_ft"),
         ({"sweep.seeds": 0}, "seeds"),
         ({"sweep.strategies": ["airspeed", "exact"]}, "reference"),
     ],

@@ -131,9 +131,13 @@ def test_linear_field_closed_form():
 
 def test_registry():
     assert {"none", "uniform", "linear", "sinusoidal"} <= set(wind.WIND_MODELS)
-    assert wind.get("sinusoidal").random and not wind.get("linear").random
-    with pytest.raises(KeyError, match="allowed"):
+    with pytest.raises(KeyError, match="unknown wind model 'tornado'; allowed: .*sinusoidal"):
         wind.get("tornado")
+    with pytest.raises(ValueError, match="registered already"):
+        wind.register(wind.WindModel("linear", *[getattr(wind.get("sinusoidal"), f) for f in ("realize", "sample", "normalize")]))
+    # Each model owns its config table; every key has a default, so a config needs only the model's name.
+    assert set(wind.get("sinusoidal").keys) >= {"frequency_rad_per_ft", "eps_m", "mean_speed_fts"}
+    assert all(not k.required for m in wind.WIND_MODELS.names() for k in wind.get(m).keys.values())
 
 
 def test_vmap_over_keys_and_frequencies_equals_loop():

@@ -32,7 +32,6 @@ from . import montecarlo
 from .config import ConfigError
 
 STRATEGIES = ["reference", "airspeed", "airspeed+heading"]
-AUTODIFF = ["reference", "airspeed/autodiff", "airspeed+heading/autodiff"]
 
 
 THROUGHPUT_WINDOW_S = 40.0  # the full workload's timing window (10 guidance intervals)
@@ -43,11 +42,11 @@ def _workload(quick: bool, **over):
     sets = {
         "sweep.strategies": STRATEGIES,
         "sweep.headings_deg": {"start": 0.0, "stop": 360.0, "step": 22.5 if quick else 5.0},
-        "sweep.frequencies_rad_per_ft": [1e-4, 1e-3] if quick else [1e-4, 1e-3, 1e-2, 5e-2],
+        "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-4, 1e-3] if quick else [1e-4, 1e-3, 1e-2, 5e-2],
         "sweep.seeds": 1 if quick else 2,
         "simulation.duration_s": 100.0 if quick else 1200.0,
     }
-    sets["sweep.frequencies_per_chunk"] = len(sets["sweep.frequencies_rad_per_ft"])
+    sets["sweep.values_per_chunk"] = len(sets["sweep.axes.wind.sinusoidal.frequency_rad_per_ft"])  # one chunk
     sets.update(over)
     return montecarlo.plan(config_mod.load(base, sets))
 
@@ -194,7 +193,7 @@ def bench(quick: bool = False) -> dict:
     p32 = _workload(quick, **window, **{"simulation.dtype": "float32"})
     t32, r32 = _timed_chunk(p32, label="production float32")
     out["throughput_f32"] = _steps(p32) / t32
-    pad = _workload(quick, **window, **{"sweep.strategies": AUTODIFF})
+    pad = _workload(quick, **window, **{"guidance.autodiff": True})
     tad, rad = _timed_chunk(pad, label="guidance by autodiff")
     out["throughput_autodiff"] = _steps(pad) / tad
     out["autodiff_max_rel_diff_mean_power"] = float(np.nanmax(np.abs(rad["mean_power"] - r64["mean_power"]) / np.abs(r64["mean_power"])))

@@ -389,9 +389,12 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
         problems.append(("guidance", "update_s", g["update_s"], f"a whole multiple of simulation.dt_s = {s['dt_s']}"))
     elif not multiple(s["duration_s"], g["update_s"]):
         problems.append(("simulation", "duration_s", s["duration_s"], f"a whole multiple of guidance.update_s = {g['update_s']}"))
+    from .guidance import STRATEGIES
     from .sensors import SENSORS
     from .wind import WIND_MODELS
 
+    for name in dict.fromkeys([g["strategy"], *data["sweep"]["strategies"]]):
+        problems += [("guidance", k, v, f"{allowed} (for strategy {name!r})") for k, v, allowed in STRATEGIES.get(name).check(g)]
     for kind, registry in (("wind", WIND_MODELS), ("sensors", SENSORS)):
         for name, component in registry.items():
             section = f"{kind}.{name}"

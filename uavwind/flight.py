@@ -135,6 +135,7 @@ class Summary(NamedTuple):
         work: the work integrals.
         health: the counters.
         final_command: the last command.
+        strategy_state: the strategy's state after its last update.
     """
 
     mean_power: jnp.ndarray
@@ -143,6 +144,7 @@ class Summary(NamedTuple):
     work: Work
     health: Health
     final_command: Command
+    strategy_state: Any = ()
 
 
 class Record(NamedTuple):
@@ -302,7 +304,7 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
     mean_power = jnp.where(ok, final.work.power / duration, jnp.nan)
     kinetic = 0.5 * (final.flight.airspeed**2 - model.initial.airspeed**2)
     corrected = jnp.where(ok, (final.work.power - kinetic - final.work.climb) / duration, jnp.nan)
-    summary = Summary(mean_power, corrected, final.flight, final.work, final.health, final.command)
+    summary = Summary(mean_power, corrected, final.flight, final.work, final.health, final.command, final.strategy_state)
     if record:
         flat = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), records)
         return summary, flat

@@ -26,7 +26,7 @@ from typing import Any, Callable, ClassVar, Mapping, NamedTuple
 import jax.numpy as jnp
 
 from ..aircraft import Aircraft
-from ..config import ConfigError, Key
+from ..config import Key
 from ..registry import Registry
 from ..sensors import Measurement
 from ..tracking import Command
@@ -99,6 +99,11 @@ class Strategy:
         """``(Command, state, GuidanceEvents)`` for this update."""
         raise NotImplementedError
 
+    def check(self, table: Mapping[str, Any]) -> list:
+        """Rules of this strategy on the ``[guidance]`` table: ``[(key, value, allowed)]``."""
+        del table
+        return []
+
     def configure(self, table: Mapping[str, Any]) -> "Strategy":
         """This strategy with its ``OPTIONS`` fields set from the ``[guidance]`` table
         (lists become tuples, so the strategy stays hashable)."""
@@ -142,10 +147,7 @@ def get(name: str) -> Strategy:
 
 def build(name: str, table: Mapping[str, Any]) -> Strategy:
     """The strategy ``name`` configured from a validated ``[guidance]`` table."""
-    try:
-        return get(name).configure(table)
-    except ValueError as e:  # an option that does not fit this strategy (e.g. grid size per axis)
-        raise ConfigError(f"[guidance] strategy {name!r}: {e}") from None
+    return get(name).configure(table)
 
 
 def option_keys() -> dict[str, Key]:

@@ -191,9 +191,10 @@ class Exact(Strategy):
         "autodiff": ("autodiff", AUTODIFF),
     }
 
-    def __post_init__(self):
-        if len(self.grid) != len(self.axes):
-            raise ValueError(f"grid = {list(self.grid)}: must be a list of {len(self.axes)} integers >= 2, one per decision coordinate")
+    def check(self, table):
+        n = len(self.axes)
+        grid = table["exact_grid"]
+        return [] if len(grid) == n else [("exact_grid", grid, f"a list of {n} integers >= 2, one per decision coordinate")]
 
     def update(self, measurement, state, context):
         prob = OneStepProblem(measurement, context, self.axes, self.autodiff)
