@@ -66,8 +66,9 @@ def components():
     text = (REPO / "README.md").read_text()
     section = text[text.index("## Extending uavwind"):]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
-    namespace: dict = {}
-    exec(compile(code, "README.md (Extending uavwind)", "exec"), namespace)
+    namespace: dict = {"__name__": "readme_extending_example"}
+    # dont_inherit: the block runs as its own module would, without this file's __future__ imports.
+    exec(compile(code, "README.md (Extending uavwind)", "exec", dont_inherit=True), namespace)
     guidance.register("test-recorder", Recorder())
     guidance.register("test-recorder-turning", Recorder(turn_deg=20.0))
     sensors.register(sensors.SensorModel(

@@ -67,7 +67,7 @@ def test_autodiff_second_order_equals_the_closed_form(context):
 
     for _ in range(5):
         (i, g, h), (ia, ga, ha) = both(_measurement(rng), jnp.asarray(rng.uniform(-1, 1, 2)))
-        assert i == ia
+        np.testing.assert_allclose(i, ia, rtol=1e-13)  # the closed form evaluates I by its own chain
         np.testing.assert_allclose(g, ga, rtol=1e-10, atol=1e-12 * float(np.max(np.abs(ga))))
         np.testing.assert_allclose(h, ha, rtol=1e-10, atol=1e-10 * float(np.max(np.abs(ha))))
 

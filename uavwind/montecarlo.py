@@ -187,7 +187,9 @@ def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, compone
             for j, leaf in enumerate(ids):
                 leaves[leaf] = axis_leaves[a][j][axis_index[a]]
         model = jax.tree_util.tree_unflatten(treedef, leaves)
-        return run(model, wind_key(base_seed, idx[-2]), flight, schedule)
+        # The strategies' states differ in structure and are not results: dropped, so the
+        # strategies' summaries stack.
+        return run(model, wind_key(base_seed, idx[-2]), flight, schedule)._replace(strategy_state=())
 
     per_strategy = [jax.vmap(lambda i, c=c: one(i, c))(indices[s]) for s, c in enumerate(components)]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *per_strategy)
