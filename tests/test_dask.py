@@ -40,7 +40,7 @@ def test_local_cluster_matches_local_backend_bit_for_bit(quick_local, tmp_path):
     ds = api.sweep(QUICK, backend="dask", workers=2, out=tmp_path / "dask", progress="quiet")
     assert ds.attrs["backend"] == "dask"
     assert_identical(ds, quick_local)
-    from uavwind.results import open_sweep
+    from uavwind import open_sweep
 
     assert_identical(open_sweep(tmp_path / "dask"), quick_local)
 

@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from uavwind import api, store
+from uavwind import api, open_sweep, store
 from uavwind.cli import main
-from uavwind.results import SWEEP_STORE, open_sweep
+from uavwind.results import SWEEP_STORE
 
 from conftest import CONFIGS
 

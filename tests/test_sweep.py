@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from uavwind import api, metrics
+from uavwind import api, config, metrics, montecarlo, open_sweep
 from uavwind.cli import main
-from uavwind.results import SUMMARY_CSV, open_sweep
+from uavwind.results import SUMMARY_CSV
+from uavwind.variables import VARIABLES
 
 from conftest import CONFIGS
 
@@ -48,6 +49,19 @@ def test_sweep_equals_single_flights(small_sweep):
         )
         got = float(ds["mean_power"].sel(strategy=strategy, frequency=freq, seed=seed, heading=heading))
         assert math.isclose(got, r.mean_power, rel_tol=1e-12), (strategy, freq, seed, heading, got, r.mean_power)
+        # Every variable of the table, against the single flight's own account of it.
+        h, fs = r.health, r.final_state
+        single = {
+            "mean_power": r.mean_power, "energy_corrected_power": r.energy_corrected_power,
+            "nonfinite_steps": h["nonfinite_steps"], "below_vmin_fraction": h["below_vmin_fraction"],
+            "bound_fraction": list(h["bound_fraction"].values()), "rate_fraction": list(h["rate_fraction"].values()),
+            "guidance_events": list(h["guidance_events"].values()),
+            "final_heading_deg": fs["heading_deg"], "final_altitude_ft": fs["h_ft"], "final_airspeed_fts": fs["airspeed_fts"],
+        }
+        assert set(single) == set(VARIABLES)
+        for name, expected in single.items():
+            got = ds[name].sel(strategy=strategy, frequency=freq, seed=seed, heading=heading).values
+            np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9, err_msg=name)
         events = ds["guidance_events"].sel(strategy=strategy, frequency=freq, seed=seed, heading=heading).values
         assert list(events) == list(r.health["guidance_events"].values())
 
@@ -97,6 +111,36 @@ def test_results_round_trip(small_sweep):
     csv = pd.read_csv(out / SUMMARY_CSV)
     table = metrics.summary_table(back)
     np.testing.assert_allclose(csv["benefit_mean"].values, table["benefit_mean"].values, rtol=1e-12, equal_nan=True)
+
+
+def test_every_variable_and_coordinate_read_from_disk_has_units_and_long_name(small_sweep):
+    _, out = small_sweep
+    back = open_sweep(out)
+    for name, var in back.variables.items():  # data variables and coordinates
+        for attr in ("units", "long_name"):
+            assert isinstance(var.attrs.get(attr), str) and var.attrs[attr], (name, attr)
+    assert back["heading"].attrs["units"] == "deg" and back["frequency"].attrs["units"] == "rad/ft"
+    assert "heading" in back["heading"].attrs["long_name"] and "frequency" in back["frequency"].attrs["long_name"]
+    for name, v in VARIABLES.items():
+        assert back[name].attrs == v.attrs, name
+    assert back["final_altitude_ft"].attrs["units"] == "ft" and back["final_airspeed_fts"].attrs["units"] == "ft/s"
+
+
+def test_run_chunk_the_stored_dataset_and_the_table_have_the_same_variables(small_sweep):
+    """run_chunk's arrays, the variables on disk and the table's rows: one set, with the
+    table's dtype and dimensions, and run_chunk's values are the stored ones bit for bit."""
+    _, out = small_sweep
+    back = open_sweep(out)
+    plan = montecarlo.plan(config.load(QUICK, SMALL))
+    chunk = plan.chunks[1]
+    arrays = montecarlo.run_chunk(plan, chunk)
+    assert set(arrays) == set(back.data_vars) == set(VARIABLES)
+    region = {d: slice(*chunk.slices[d]) for d in chunk.slices}
+    for name, v in VARIABLES.items():
+        assert back[name].dims == plan.dims + v.dims, name
+        assert arrays[name].dtype == back[name].dtype == v.dtype, name
+        assert arrays[name].shape == plan.chunk_shape(chunk) + tuple(back.sizes[d] for d in v.dims), name
+        assert np.array_equal(arrays[name], back[name].isel(region).values, equal_nan=True), name
 
 
 def test_plot_redraws_figures_from_disk(small_sweep, capsys):

@@ -44,6 +44,7 @@ if _cache and not _jax.config.jax_compilation_cache_dir:
 
 from .api import problem, simulate, sweep  # noqa: E402
 from .config import Config, ConfigError, load  # noqa: E402
-from .results import SimulationResult, open_sweep  # noqa: E402
+from .results import SimulationResult  # noqa: E402
+from .store import open_sweep  # noqa: E402
 
 __all__ = ["Config", "ConfigError", "SimulationResult", "load", "open_sweep", "problem", "simulate", "sweep", "__version__"]

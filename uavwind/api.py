@@ -16,7 +16,8 @@ from . import config as config_mod
 from .aircraft import trim_power
 from .flight import run
 from .normalization import Problem, normalize, wind_key
-from .results import CONTROL_NAMES, GUIDANCE_EVENT_NAMES, SimulationResult, finite_or_none, versions
+from .results import SUMMARY_CSV, TRAJECTORY_NPZ, SimulationResult, finite_or_none, versions
+from .variables import CONTROL_NAMES, GUIDANCE_EVENT_NAMES
 
 # One compiled flight per (wind model, strategy, schedule, record): shared by every caller.
 run_jit = jax.jit(run, static_argnames=("wind_model", "strategy", "schedule", "record"))
@@ -168,8 +169,7 @@ def sweep(
         ``xarray.Dataset`` with dimensions (strategy, [extra axes], frequency, seed, heading).
         ``attrs["computed_chunks"]`` lists the chunks this call computed.
     """
-    from . import backends, metrics, montecarlo, plots
-    from . import results as res
+    from . import backends, dataset, metrics, montecarlo, plots
     from . import store as store_mod
 
     cfg = config_mod.load(config, overrides, **sections)
@@ -193,7 +193,7 @@ def sweep(
     with backend_context(devices=devices, **backend_options) as run_chunks, \
             (store_mod.exclusive(path) if path is not None else contextlib.nullcontext()):
         start = time.time()
-        template = res.sweep_template(plan)
+        template = dataset.sweep_template(plan)
         store = store_mod.open_store(path, plan, template, resume=resume) if path is not None else None
         if store is not None:
             store.load_done(template)
@@ -205,8 +205,8 @@ def sweep(
             print(f"chunks {store.recomputed} failed their checksum; recomputing them", file=sys.stderr)
         try:
             for chunk, arrays in run_chunks(plan, todo):
-                part = res.chunk_dataset(plan, chunk, arrays)
-                region = res.chunk_region(plan, chunk)
+                part = dataset.chunk_dataset(plan, chunk, arrays)
+                region = dataset.chunk_region(plan, chunk)
                 if store is not None:
                     store.write_chunk(chunk, part, earlier + time.time() - start)
                 for name in part.data_vars:
@@ -225,7 +225,7 @@ def sweep(
     if store is not None:
         try:
             store.set_attrs({k: template.attrs[k] for k in ("wall_time_s", "backend", "devices", "computed_chunks")})
-            metrics.summary_table(template).to_csv(path / res.SUMMARY_CSV, index=False)
+            metrics.summary_table(template).to_csv(path / SUMMARY_CSV, index=False)
             _write_sample_trajectory(plan, path)
             plots.sweep_figures(path)
         except OSError as e:
@@ -246,7 +246,6 @@ def _sample_point(plan):
 
 def _write_sample_trajectory(plan, path: Path, every: int = 10):
     from .montecarlo import FREQUENCY_KEY, HEADING_KEY
-    from .results import TRAJECTORY_NPZ
 
     strategy, heading, frequency, seed = _sample_point(plan)
     r = simulate(plan.config, {"guidance.strategy": strategy, HEADING_KEY: heading, FREQUENCY_KEY: frequency}, seed_index=seed, record=True)

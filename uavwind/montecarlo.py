@@ -35,6 +35,7 @@ from .config import Config, ConfigError
 from .flight import run
 from .guidance.base import get as get_strategy
 from .normalization import Problem, normalize, wind_key
+from .variables import VARIABLES, key_metadata
 
 HEADING_KEY = "simulation.heading_deg"
 FREQUENCY_KEY = "wind.sinusoidal.frequency_rad_per_ft"
@@ -70,12 +71,16 @@ class Axis:
         key: the dotted config key.
         values: dimensional values (the coordinate).
         leaves: ``{leaf index: array stacked over values}`` of the model pytree.
+        units: CF units of the values (``variables.key_metadata`` of ``key``).
+        long_name: what the values are (likewise).
     """
 
     name: str
     key: str
     values: tuple
     leaves: dict
+    units: str
+    long_name: str
 
 
 @dataclass(frozen=True)
@@ -135,7 +140,8 @@ def _axis(cfg: Config, base: Problem, name: str, key: str, values) -> Axis:
         i for i in range(len(base_leaves)) if any(not np.array_equal(np.asarray(pv[i]), np.asarray(base_leaves[i])) for pv in per_value)
     ]
     leaves = {i: jnp.stack([jnp.asarray(pv[i]) for pv in per_value]) for i in changed}
-    return Axis(name, key, tuple(values), leaves)
+    long_name, units = key_metadata(key)
+    return Axis(name, key, tuple(values), leaves, units=units, long_name=long_name)
 
 
 def plan(cfg: Config) -> Plan:
@@ -280,31 +286,23 @@ def in_parallel(calls, **kwargs) -> list:
 
 
 def run_chunk(p: Plan, chunk: Chunk, n_devices: int | None = None) -> dict[str, np.ndarray]:
-    """Simulate one chunk; returns per-trajectory summary arrays shaped like the chunk's block."""
+    """Simulate one chunk.
+
+    Returns:
+        ``{name: array}`` of every variable of ``variables.VARIABLES``, of its dtype, shaped
+        like the chunk's block followed by the variable's own dimensions.
+    """
     n_strategies = len(p.strategies)
     m, calls = device_calls(p, chunk, n_devices)
     outs = in_parallel(calls)
     summary = jax.tree_util.tree_map(
         lambda *a: np.concatenate(a, axis=1)[:, :m].reshape((n_strategies * m,) + np.shape(a[0])[2:]), *outs
     )
-    prob = p.problem
     shape = p.chunk_shape(chunk)
-    steps = prob.schedule.steps
-    sc = prob.scales
-    block = lambda a: np.asarray(a).reshape(shape + np.shape(a)[1:])
-    h = summary.health
-    return {
-        "mean_power": block(summary.mean_power),
-        "energy_corrected_power": block(summary.energy_corrected_power),
-        "nonfinite_steps": block(h.nonfinite_steps),
-        "below_vmin_fraction": block(h.below_vmin_steps) / steps,
-        "bound_fraction": block(h.bound_steps) / steps,
-        "rate_fraction": block(h.rate_steps) / steps,
-        "guidance_events": block(h.guidance),
-        "final_heading_deg": sc.to_degrees(block(summary.final.heading)),
-        "final_altitude_ft": sc.to_feet(block(summary.final.position[:, 2])),
-        "final_airspeed_fts": sc.to_fts(block(summary.final.airspeed)),
-    }
+    # Elementwise, so taking before reshaping gives the same bits; the casts are exact (the
+    # flight counts in int32, a float32 run's powers widen to float64).
+    block = lambda a: a.reshape(shape + a.shape[1:])
+    return {name: block(np.asarray(v.take(summary, p.problem), v.dtype)) for name, v in VARIABLES.items()}
 
 
 def iterate(p: Plan, n_devices: int | None = None) -> Iterator[tuple[Chunk, dict[str, np.ndarray]]]:

@@ -157,7 +157,8 @@ def sweep_figures(directory):
     heading, and the sample trajectory.  Returns the written paths."""
     import json
 
-    from .results import TRAJECTORY_NPZ, open_sweep
+    from .results import TRAJECTORY_NPZ
+    from .store import open_sweep
 
     directory = Path(directory)
     ds = open_sweep(directory)

@@ -1,4 +1,6 @@
-"""Results of flights, in the units a reader wants (ft, s, deg, hp) next to normalized ones."""
+"""Results of flights, in the units a reader wants (ft, s, deg, hp) next to normalized ones,
+the package versions a result records, and the file names of a sweep results directory
+(a sweep's dataset is laid out by ``dataset`` and kept on disk by ``store``)."""
 
 from __future__ import annotations
 
@@ -18,10 +20,6 @@ def versions() -> dict[str, str]:
     from . import __version__
 
     return {"uavwind": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__, "numpy": np.__version__}
-
-
-CONTROL_NAMES = ("power", "lift_coefficient", "bank")
-GUIDANCE_EVENT_NAMES = ("not_positive_definite", "clipped", "fallback", "singular_projection")
 
 
 @dataclass(frozen=True)
@@ -124,120 +122,8 @@ def finite_or_none(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
-# ---------------------------------------------------------------------------------------
-# Sweep results on disk: DIR/results.zarr (the labelled dataset, chunked like the work),
-# DIR/summary.csv (benefit vs frequency), DIR/trajectory.npz (the sample flight), figures.
-
+# The files of a sweep results directory (besides ``store.MANIFEST`` and figures/): the
+# labelled dataset, the benefit table and the sample flight.
 SWEEP_STORE = "results.zarr"
 SUMMARY_CSV = "summary.csv"
 TRAJECTORY_NPZ = "trajectory.npz"
-EVENT_DIM, CONTROL_DIM = "event", "control"
-
-
-def _variables(plan):
-    """name -> (extra trailing dims, dtype, fill) of the per-trajectory variables."""
-    f = np.dtype("float64")
-    return {
-        "mean_power": ((), f, np.nan),
-        "energy_corrected_power": ((), f, np.nan),
-        "nonfinite_steps": ((), np.dtype("int64"), -1),
-        "below_vmin_fraction": ((), f, np.nan),
-        "bound_fraction": ((CONTROL_DIM,), f, np.nan),
-        "rate_fraction": ((CONTROL_DIM,), f, np.nan),
-        "guidance_events": ((EVENT_DIM,), np.dtype("int64"), -1),
-        "final_heading_deg": ((), f, np.nan),
-        "final_altitude_ft": ((), f, np.nan),
-        "final_airspeed_fts": ((), f, np.nan),
-    }
-
-
-_DESCRIPTIONS = {
-    "mean_power": "(1/t_f) int P dt, normalized by m g V_n; NaN if the flight went non-finite",
-    "energy_corrected_power": "mean power less the airspeed and altitude energy lost, per t_f (normalized)",
-    "nonfinite_steps": "RK4 steps with a non-finite result",
-    "below_vmin_fraction": "fraction of steps below V_min",
-    "bound_fraction": "fraction of steps each control's law exceeded its bound",
-    "rate_fraction": "fraction of steps each control's rate limit acted",
-    "guidance_events": "guidance updates with each event",
-    "final_heading_deg": "final heading [deg]",
-    "final_altitude_ft": "final altitude relative to the start [ft]",
-    "final_airspeed_fts": "final airspeed [ft/s]",
-}
-
-
-def sweep_coords(plan) -> dict:
-    coords = {"strategy": list(plan.strategies), "seed": np.arange(plan.seeds)}
-    for ax in plan.axes:
-        coords[ax.name] = np.asarray(ax.values, dtype=float)
-    coords[CONTROL_DIM] = list(CONTROL_NAMES)
-    coords[EVENT_DIM] = list(GUIDANCE_EVENT_NAMES)
-    return coords
-
-
-def sweep_attrs(plan) -> dict:
-    from .aircraft import trim_power
-
-    return {
-        "config": json.dumps(plan.config.to_dict()),
-        "versions": json.dumps(versions()),
-        "dtype": str(plan.problem.dtype),
-        "trim_power": float(trim_power(plan.problem.model.aircraft)),
-        "frequency_units": "rad/ft",
-        "heading_units": "deg",
-        "chunks": len(plan.chunks),
-        "exclusion_rule": "a non-finite trajectory is dropped from its heading average and so is its paired reference",
-    }
-
-
-def sweep_template(plan):
-    """The full dataset filled with missing values, chunked like the work (for region writes)."""
-    import xarray as xr
-
-    coords = sweep_coords(plan)
-    data = {}
-    for name, (trailing, dtype, fill) in _variables(plan).items():
-        dims = plan.dims + trailing
-        shape = plan.shape + tuple(len(coords[d]) for d in trailing)
-        data[name] = xr.Variable(dims, np.full(shape, fill, dtype), {"description": _DESCRIPTIONS[name]})
-    ds = xr.Dataset(data, coords=coords, attrs=sweep_attrs(plan))
-    return ds
-
-
-def chunk_encoding(plan, ds) -> dict:
-    first = plan.chunks[0]
-    block = dict(zip(plan.dims, plan.chunk_shape(first)))
-    enc = {}
-    for name in _variables(plan):
-        enc[name] = {"chunks": tuple(block.get(d, ds.sizes[d]) for d in ds[name].dims)}
-    return enc
-
-
-def chunk_dataset(plan, chunk, arrays):
-    """The region of one chunk as a Dataset (coords omitted: they are in the store)."""
-    import xarray as xr
-
-    vars_ = _variables(plan)
-    return xr.Dataset({name: (plan.dims + vars_[name][0], arrays[name]) for name in vars_})
-
-
-def chunk_region(plan, chunk) -> dict:
-    return {d: slice(*chunk.slices[d]) if d in chunk.slices else slice(None) for d in plan.dims}
-
-
-def open_sweep(directory):
-    """The sweep dataset of a results directory (loaded into memory).
-
-    Chunks that the manifest does not list as finished (an interrupted sweep) read as
-    missing values; ``attrs["complete"]`` says whether every chunk is there.
-    """
-    import xarray as xr
-    from pathlib import Path
-
-    path = Path(directory) / SWEEP_STORE
-    if not path.exists():
-        raise FileNotFoundError(f"{directory}: no {SWEEP_STORE}; is this a uavwind sweep results directory?")
-    from .store import mask_unfinished, read_manifest
-
-    manifest = read_manifest(directory)  # first: see store.mask_unfinished
-    with xr.open_zarr(path, consolidated=False) as ds:
-        return mask_unfinished(ds.load(), manifest)

@@ -12,6 +12,9 @@ manifest is replaced atomically after the chunk's files are on disk, so a crash 
 either a listed, complete chunk or an unlisted one that is recomputed.  ``open_sweep``
 masks unlisted chunks, so no reader sees a half-written chunk.  On resume every listed
 chunk's files are hashed again; a truncated or altered file makes its chunk unlisted.
+
+The dataset's variables, coordinates and attributes are ``dataset``'s; the store adds only
+the zarr chunking (``chunk_encoding``: the zarr chunks are the work chunks).
 """
 
 from __future__ import annotations
@@ -26,6 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .config import ConfigError
+from .dataset import chunk_region, sweep_template
+from .results import SWEEP_STORE, versions
+from .variables import VARIABLES
 
 MANIFEST = "manifest.json"
 FORMAT = 1
@@ -136,8 +142,6 @@ class Store:
 
     @property
     def zarr_path(self) -> Path:
-        from .results import SWEEP_STORE
-
         return self.path / SWEEP_STORE
 
     def chunk_files(self, chunk) -> list[str]:
@@ -158,8 +162,6 @@ class Store:
 
         ``wall_time_s``: total wall time spent on this directory so far, every call included.
         """
-        from .results import chunk_region
-
         try:
             part.to_zarr(self.zarr_path, region=chunk_region(self.plan, chunk), consolidated=False, write_empty_chunks=True)
             files = {f: _sha256(self.zarr_path / f, fsync=True) for f in self.chunk_files(chunk)}
@@ -184,8 +186,6 @@ class Store:
         """Copy the finished chunks' values from disk into ``template`` (in place)."""
         import xarray as xr
 
-        from .results import chunk_region
-
         if not self.done:
             return
         try:
@@ -200,10 +200,14 @@ class Store:
             raise OutputError(f"{self.path}: cannot read the finished chunks ({e.strerror or e})") from None
 
 
+def chunk_encoding(plan, ds) -> dict:
+    """The zarr encoding of a plan's dataset ``ds``: one zarr chunk per work chunk."""
+    block = dict(zip(plan.dims, plan.chunk_shape(plan.chunks[0])))
+    return {name: {"chunks": tuple(block.get(d, ds.sizes[d]) for d in ds[name].dims)} for name in VARIABLES}
+
+
 def _layout(plan) -> dict:
     """name -> (dims, chunk sizes) of the store's variables."""
-    from .results import chunk_encoding, sweep_template
-
     template = sweep_template(plan)
     enc = chunk_encoding(plan, template)
     return {name: (template[name].dims, enc[name]["chunks"]) for name in enc}
@@ -216,8 +220,6 @@ def prepare(out, plan, *, overwrite: bool = False, resume: bool = False) -> Path
     directory that is not a uavwind results directory, an unwritable one, or (``resume``)
     a manifest of another config, naming the differing keys.
     """
-    from .results import SWEEP_STORE
-
     path = Path(out)
     if overwrite and resume:
         raise OutputError("--overwrite and --resume: choose one (overwrite discards the finished chunks)")
@@ -248,8 +250,6 @@ def prepare(out, plan, *, overwrite: bool = False, resume: bool = False) -> Path
                     f"{path}: --resume with a different config; differing keys: {', '.join(keys) or '(format)'}. "
                     "Resume with the original config, or pass --overwrite to start again"
                 )
-            from .results import versions
-
             then, now = manifest.get("versions", {}), versions()
             changed = [f"{k} {then.get(k)} -> {now.get(k)}" for k in sorted(set(then) | set(now)) if then.get(k) != now.get(k)]
             if changed:
@@ -305,8 +305,6 @@ def open_store(path: Path, plan, template, *, resume: bool) -> Store:
     and an empty manifest.  A resumed one keeps the chunks whose files still hash as the
     manifest says; the others are dropped from the manifest, to be recomputed.
     """
-    from .results import chunk_encoding
-
     store = Store(path, plan)
     if resume and (path / MANIFEST).exists() and store.zarr_path.exists():
         manifest = _read_manifest(path)
@@ -342,8 +340,6 @@ def open_store(path: Path, plan, template, *, resume: bool) -> Store:
         template.to_zarr(store.zarr_path, mode="w", encoding=chunk_encoding(plan, template),
                          consolidated=False, zarr_format=2, write_empty_chunks=True)
         cfg = plan.config.to_dict()
-        from .results import versions
-
         store._manifest = {"format": FORMAT, "config_hash": config_hash(cfg), "config": cfg,
                            "code_hash": code_hash(), "xla_flags": numerics_flags(), "versions": versions(),
                            "layout": [{d: list(sl) for d, sl in c.slices.items()} for c in plan.chunks],
@@ -368,19 +364,32 @@ def mask_unfinished(ds, manifest: dict | None):
     rewritten, whatever a running sweep does meanwhile.  Adds ``attrs["finished_chunks"]``
     and ``attrs["complete"]``; without a manifest ``ds`` is returned unchanged.
     """
-    from .results import _variables
-
     if manifest is None:
         return ds
     listed = {int(i) for i in manifest["chunks"]}
     layout = manifest["layout"]
-    fills = {name: fill for name, (_, _, fill) in _variables(None).items()}
     for i, slices in enumerate(layout):
         if i in listed:
             continue
         region = {d: slice(*sl) for d, sl in slices.items()}
         for name, var in ds.data_vars.items():
-            ds[name][{d: r for d, r in region.items() if d in var.dims}] = fills[name]
+            ds[name][{d: r for d, r in region.items() if d in var.dims}] = VARIABLES[name].fill
     ds.attrs["finished_chunks"] = len(listed)
     ds.attrs["complete"] = int(len(listed) == len(layout))
     return ds
+
+
+def open_sweep(directory):
+    """The sweep dataset of a results directory (loaded into memory), with its attributes.
+
+    Chunks that the manifest does not list as finished (an interrupted sweep) read as
+    missing values; ``attrs["complete"]`` says whether every chunk is there.
+    """
+    import xarray as xr
+
+    path = Path(directory) / SWEEP_STORE
+    if not path.exists():
+        raise FileNotFoundError(f"{directory}: no {SWEEP_STORE}; is this a uavwind sweep results directory?")
+    manifest = read_manifest(directory)  # first: see mask_unfinished
+    with xr.open_zarr(path, consolidated=False) as ds:
+        return mask_unfinished(ds.load(), manifest)

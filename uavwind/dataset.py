@@ -1,0 +1,76 @@
+"""The labelled dataset of a sweep: dimensions, coordinates and variables, with CF attributes.
+
+A plan's dataset has the dimensions ``plan.dims`` (strategy, [extra axes], frequency, seed,
+heading), then each variable's own (``control``, ``event``); its data variables are the
+rows of ``variables.VARIABLES``.  Every data variable and coordinate carries ``units`` and
+``long_name`` (CF conventions, so xarray labels its plots).  It is the sweep's result in
+memory and, chunked like the work, ``results.zarr`` on disk (``store``).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from .aircraft import trim_power
+from .results import versions
+from .variables import CONTROL_DIM, CONTROL_NAMES, EVENT_DIM, GUIDANCE_EVENT_NAMES, LABELS, VARIABLES
+
+
+def _cf(long_name: str, units: str) -> dict:
+    return {"long_name": long_name, "units": units}
+
+
+def sweep_coords(plan) -> dict:
+    """Every coordinate of a plan's dataset: ``{name: xarray.Variable}`` with its attributes."""
+    import xarray as xr
+
+    values = {"strategy": list(plan.strategies), "seed": np.arange(plan.seeds),
+              CONTROL_DIM: list(CONTROL_NAMES), EVENT_DIM: list(GUIDANCE_EVENT_NAMES)}
+    coords = {name: xr.Variable(name, v, _cf(*LABELS[name])) for name, v in values.items()}
+    for ax in plan.axes:
+        coords[ax.name] = xr.Variable(ax.name, np.asarray(ax.values, dtype=float), _cf(ax.long_name, ax.units))
+    return coords
+
+
+def sweep_attrs(plan) -> dict:
+    """The dataset's attributes: the resolved config, versions, dtype, trim power, chunks."""
+    return {
+        "config": json.dumps(plan.config.to_dict()),
+        "versions": json.dumps(versions()),
+        "dtype": str(plan.problem.dtype),
+        "trim_power": float(trim_power(plan.problem.model.aircraft)),
+        "chunks": len(plan.chunks),
+        "exclusion_rule": "a non-finite trajectory is dropped from its heading average and so is its paired reference",
+    }
+
+
+def sweep_template(plan):
+    """The plan's full dataset, every variable at its fill value (to be filled chunk by chunk)."""
+    import xarray as xr
+
+    coords = sweep_coords(plan)
+    data = {
+        name: xr.Variable(plan.dims + v.dims, np.full(plan.shape + tuple(coords[d].size for d in v.dims), v.fill, v.dtype),
+                          v.attrs)
+        for name, v in VARIABLES.items()
+    }
+    return xr.Dataset(data, coords=coords, attrs=sweep_attrs(plan))
+
+
+def chunk_dataset(plan, chunk, arrays):
+    """The region of one chunk as a Dataset (coordinates and attributes omitted: they are in
+    the template).
+
+    Args:
+        arrays: ``montecarlo.run_chunk``'s ``{name: array shaped like the chunk's block}``.
+    """
+    import xarray as xr
+
+    return xr.Dataset({name: (plan.dims + v.dims, arrays[name]) for name, v in VARIABLES.items()})
+
+
+def chunk_region(plan, chunk) -> dict:
+    """``{dim: slice}`` of one chunk in the plan's dataset (its grid dimensions)."""
+    return {d: slice(*chunk.slices[d]) if d in chunk.slices else slice(None) for d in plan.dims}

@@ -1,0 +1,119 @@
+"""The sweep's per-trajectory output variables: one table, and the CF metadata of the coordinates.
+
+Each row of ``VARIABLES`` says how one variable is taken from a batch of flights'
+``flight.Summary`` and what it is in the dataset: its dimensions after the grid's, dtype,
+fill value (a trajectory not computed), and the CF attributes ``units`` and ``long_name``
+("1" for dimensionless numbers, fractions and counts).  ``montecarlo.run_chunk`` computes
+the rows, ``dataset`` lays them out and ``store`` masks them; adding a variable is adding
+a row.  ``LABELS`` and ``key_metadata`` give the coordinates' attributes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from .config import key_spec
+
+CONTROL_DIM, EVENT_DIM = "control", "event"
+CONTROL_NAMES = ("power", "lift_coefficient", "bank")  # flight.Health's (P, C_L, mu) counters
+GUIDANCE_EVENT_NAMES = ("not_positive_definite", "clipped", "fallback", "singular_projection")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One per-trajectory output variable.
+
+    Attributes:
+        name: the variable's name in the dataset.
+        units: CF units of the values.
+        long_name: what the values are (a plot label).
+        take: ``take(summary, problem) -> np.ndarray``: the values of a batch of flights,
+            trajectories first (``summary``: a ``flight.Summary`` of numpy arrays,
+            normalized; ``problem``: the ``normalization.Problem``, for ``scales`` (the only
+            unit conversions) and ``schedule``).
+        dims: dimensions after the grid's (``control``, ``event``).
+        dtype: dtype in the dataset.
+        fill: the value of a trajectory not computed (yet).
+        description: how the values are defined, where the long name does not say it all.
+    """
+
+    name: str
+    units: str
+    long_name: str
+    take: Callable[[Any, Any], np.ndarray] = field(repr=False)
+    dims: tuple = ()
+    dtype: np.dtype = np.dtype("float64")
+    fill: Any = np.nan
+    description: str = ""
+
+    @property
+    def attrs(self) -> dict:
+        """The variable's attributes in the dataset."""
+        return {"units": self.units, "long_name": self.long_name, **({"description": self.description} if self.description else {})}
+
+
+def _fraction_of_steps(counter: str):
+    """``take`` of a step counter of ``flight.Health``, as a fraction of the flight's steps."""
+    return lambda s, p: getattr(s.health, counter) / p.schedule.steps
+
+
+_COUNT = {"dtype": np.dtype("int64"), "fill": -1}
+
+VARIABLES: dict[str, Variable] = {v.name: v for v in (
+    Variable("mean_power", "1", "mean power / (m g V_n)", lambda s, p: s.mean_power,
+             description="(1/t_f) int P dt, normalized by m g V_n; NaN if the flight went non-finite"),
+    Variable("energy_corrected_power", "1", "energy-corrected mean power / (m g V_n)",
+             lambda s, p: s.energy_corrected_power,
+             description="mean power less the airspeed and altitude energy lost, per t_f (normalized); NaN likewise"),
+    Variable("nonfinite_steps", "1", "RK4 steps with a non-finite result", lambda s, p: s.health.nonfinite_steps,
+             **_COUNT),
+    Variable("below_vmin_fraction", "1", "fraction of steps below V_min", _fraction_of_steps("below_vmin_steps")),
+    Variable("bound_fraction", "1", "fraction of steps the control's law exceeded its bound",
+             _fraction_of_steps("bound_steps"), (CONTROL_DIM,)),
+    Variable("rate_fraction", "1", "fraction of steps the control's rate limit acted",
+             _fraction_of_steps("rate_steps"), (CONTROL_DIM,)),
+    Variable("guidance_events", "1", "guidance updates with the event", lambda s, p: s.health.guidance, (EVENT_DIM,),
+             **_COUNT),
+    Variable("final_heading_deg", "deg", "final heading, clockwise from north",
+             lambda s, p: p.scales.to_degrees(s.final.heading)),
+    Variable("final_altitude_ft", "ft", "final altitude relative to the start",
+             lambda s, p: p.scales.to_feet(s.final.position[:, 2])),
+    Variable("final_airspeed_fts", "ft/s", "final airspeed", lambda s, p: p.scales.to_fts(s.final.airspeed)),
+)}
+
+# (long_name, units) of the coordinates that label rather than measure.
+LABELS = {
+    "strategy": ("guidance strategy", "1"),
+    "seed": ("wind realization (seed index of the base seed)", "1"),
+    CONTROL_DIM: ("control: power, lift coefficient, bank angle", "1"),
+    EVENT_DIM: ("guidance event", "1"),
+}
+
+# The unit words of config key names (``altitude_ft``, ``rate_fts2``, ``frequency_rad_per_ft``).
+_UNIT_WORDS = {"deg": "deg", "rad": "rad", "ft": "ft", "ft2": "ft^2", "fts": "ft/s", "fts2": "ft/s^2", "s": "s", "lb": "lb"}
+
+
+def key_metadata(dotted_key: str) -> tuple[str, str]:
+    """``(long_name, units)`` of a config key, e.g. for the coordinate of a grid axis.
+
+    Args:
+        dotted_key: ``"section.key"``, e.g. ``"wind.sinusoidal.frequency_rad_per_ft"``.
+
+    Returns:
+        The long name: the key's documentation in the config schema up to its first ";",
+        less the bracketed units.  The units, from the key-name suffix the configs follow:
+        ``_deg`` deg, ``_ft`` ft, ``_ft2`` ft^2, ``_fts`` ft/s, ``_fts2`` ft/s^2, ``_s`` s,
+        ``_lb`` lb, ``_A_per_B`` A/B (``_rad_per_ft`` rad/ft, ``_deg_per_s`` deg/s) and
+        ``_per_B`` 1/B; "1" without a unit suffix.
+    """
+    words = dotted_key.rpartition(".")[2].split("_")
+    if len(words) >= 2 and words[-2] == "per" and words[-1] in _UNIT_WORDS:
+        numerator = _UNIT_WORDS.get(words[-3], "1") if len(words) >= 3 else "1"
+        units = f"{numerator}/{_UNIT_WORDS[words[-1]]}"
+    else:
+        units = _UNIT_WORDS.get(words[-1], "1") if len(words) >= 2 else "1"
+    long_name = key_spec(dotted_key).doc.split(";")[0].replace(f" [{units}]", "").strip()
+    return long_name, units
