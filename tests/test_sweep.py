@@ -196,6 +196,28 @@ def test_benefit_statistics_known_answers():
     np.testing.assert_allclose(nw, (0.5 - np.array([0.9, 0.8, 0.7])) / 0.5)
 
 
+def test_benefit_and_its_statistics_say_what_they_are():
+    ref = np.ones((1, 1, 3, 2))
+    ds = _hand_dataset(np.concatenate([ref, 0.9 * ref]))
+    ds["mean_power"].attrs = {"units": "ft", "long_name": "stands for a measure with units"}
+    names = set()
+    for measure in metrics.MEASURES:
+        for reference in metrics.REFERENCES:
+            b = metrics.benefit(ds, measure, reference)
+            assert b.attrs["units"] == "1" and measure in b.attrs["long_name"], (measure, reference)
+            names.add(b.attrs["long_name"])
+    assert len(names) == 4  # each measure and reference named apart
+    st = metrics.seed_statistics(metrics.benefit(ds))
+    for name in ("mean", "ci_low", "ci_high", "n_seeds"):
+        assert st[name].attrs["units"] == "1" and st[name].attrs["long_name"], name
+    assert "lower" in st["ci_low"].attrs["long_name"] and "upper" in st["ci_high"].attrs["long_name"]
+    # A count is a count and an average keeps its input's units, whatever xarray carries along.
+    per_seed = ds["mean_power"].isel(heading=0)
+    st = metrics.seed_statistics(per_seed)
+    assert st["mean"].attrs["units"] == st["ci_high"].attrs["units"] == "ft" and st["n_seeds"].attrs["units"] == "1"
+    assert metrics.heading_average(ds).attrs["units"] == "ft" and metrics.excluded(ds).attrs["units"] == "1"
+
+
 def test_exclusion_rule_is_paired():
     ref = np.array([[[[1.0, 2.0]]]])
     x = np.array([[[[np.nan, 1.0]]]])  # heading 0 went non-finite

@@ -12,6 +12,8 @@ Exclusion rule (explicit, reported): a trajectory with any non-finite step has n
 power; the heading is then dropped from that (strategy, grid point, seed) average *and*
 from the reference's, so every benefit stays paired.  ``excluded`` counts these.
 Trajectories that spent time below V_min are kept and reported (``stall_fraction``).
+
+Every result carries CF ``long_name`` and ``units`` attributes saying which quantity it is.
 """
 
 from __future__ import annotations
@@ -21,19 +23,31 @@ import xarray as xr
 from scipy import stats
 
 MEASURES = ("mean_power", "energy_corrected_power")
-REFERENCES = ("in_wind", "no_wind")
+# reference -> what the benefit is measured against.
+REFERENCES = {"in_wind": "the reference strategy in the same wind", "no_wind": "the no-wind trim power"}
+
+
+def _described(da: xr.DataArray, long_name: str, units: str | None) -> xr.DataArray:
+    """``da`` with only these attributes (xarray carries an input's attributes into a result,
+    but a derived quantity is another quantity); ``units=None``: none known."""
+    da = da.copy(deep=False)
+    da.attrs = {"long_name": long_name, **({"units": units} if units is not None else {})}
+    return da
 
 
 def heading_average(ds: xr.Dataset, measure: str = "mean_power") -> xr.DataArray:
-    """P_avg over headings with the paired exclusion rule (dims: all but ``heading``)."""
+    """P_avg over headings with the paired exclusion rule (dims: all but ``heading``; the
+    units of ``measure``)."""
     power = ds[measure]
     ref = power.sel(strategy="reference")
     valid = np.isfinite(power) & np.isfinite(ref)
-    return power.where(valid).mean("heading")
+    return _described(power.where(valid).mean("heading"), f"heading average of {power.attrs.get('long_name', measure)}",
+                      power.attrs.get("units"))
 
 
 def benefit(ds: xr.Dataset, measure: str = "mean_power", reference: str = "in_wind") -> xr.DataArray:
-    """Per-seed benefit B_i (a fraction) of every strategy; ``reference`` is in_wind or no_wind."""
+    """Per-seed benefit B_i (a fraction, units "1") of every strategy; ``reference`` is a
+    key of ``REFERENCES`` (in_wind or no_wind)."""
     avg = heading_average(ds, measure)
     if reference == "in_wind":
         # The reference's own average, over the headings paired with each strategy.
@@ -43,25 +57,44 @@ def benefit(ds: xr.Dataset, measure: str = "mean_power", reference: str = "in_wi
     elif reference == "no_wind":
         p0 = xr.full_like(avg, float(ds.attrs["trim_power"]))
     else:
-        raise ValueError(f"reference must be one of {REFERENCES}, not {reference!r}")
-    return (p0 - avg) / p0
+        raise ValueError(f"reference must be one of {', '.join(REFERENCES)}, not {reference!r}")
+    what = f"benefit (P0 - P) / P0, P the heading average of {measure}, against {REFERENCES[reference]}"
+    return _described((p0 - avg) / p0, what, "1")
 
 
 def excluded(ds: xr.Dataset, measure: str = "mean_power") -> xr.DataArray:
     """Headings dropped by the exclusion rule, per strategy and grid point (summed over seeds)."""
     power = ds[measure]
     ref = power.sel(strategy="reference")
-    return (~(np.isfinite(power) & np.isfinite(ref))).sum(("heading", "seed"))
+    n = (~(np.isfinite(power) & np.isfinite(ref))).sum(("heading", "seed"))
+    return _described(n, f"headings dropped from the {measure} averages by the exclusion rule", "1")
 
 
 def seed_statistics(per_seed: xr.DataArray, level: float = 0.95) -> xr.Dataset:
-    """Mean, Student-t confidence interval and count over the ``seed`` dimension."""
+    """Mean, Student-t confidence interval and count over the ``seed`` dimension.
+
+    Args:
+        per_seed: values with a ``seed`` dimension (e.g. ``benefit``); its ``long_name`` and
+            ``units`` describe the results.
+        level: confidence level of the interval.
+
+    Returns:
+        Dataset of ``mean``, ``ci_low``, ``ci_high`` (in the units of ``per_seed``) and
+        ``n_seeds`` (the seeds with a value), each with ``long_name`` and ``units``.
+    """
     n = per_seed.notnull().sum("seed")
     mean = per_seed.mean("seed")
     sd = per_seed.std("seed", ddof=1)
     t = xr.apply_ufunc(lambda k: stats.t.ppf(0.5 + level / 2, np.maximum(k - 1, 1)), n)
     half = xr.where(n > 1, t * sd / np.sqrt(n), np.nan)
-    return xr.Dataset({"mean": mean, "ci_low": mean - half, "ci_high": mean + half, "n_seeds": n})
+    what, units = per_seed.attrs.get("long_name", per_seed.name or "the per-seed values"), per_seed.attrs.get("units")
+    interval = f"{100 * level:g} % Student-t confidence interval of the mean over seeds of {what}"
+    return xr.Dataset({
+        "mean": _described(mean, f"mean over seeds of {what}", units),
+        "ci_low": _described(mean - half, f"lower end of the {interval}", units),
+        "ci_high": _described(mean + half, f"upper end of the {interval}", units),
+        "n_seeds": _described(n, f"seeds with a value of {what}", "1"),
+    })
 
 
 def summary_table(ds: xr.Dataset):
