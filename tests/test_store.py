@@ -179,6 +179,30 @@ def test_resume_across_a_change_of_the_simulation_code_is_refused(reference, tmp
         api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
 
 
+def test_code_hash_covers_every_module_of_the_package(tmp_path, monkeypatch):
+    """A change to any module, or a new one, changes the hash: no list of modules to keep."""
+    copy = tmp_path / "uavwind"
+    shutil.copytree(store.PACKAGE_ROOT, copy, ignore=shutil.ignore_patterns("__pycache__", "configs"))
+    here = store.code_hash()
+    monkeypatch.setattr(store, "PACKAGE_ROOT", copy)
+    assert store.code_hash() == here  # the same sources by the same relative paths
+    sources = sorted(copy.rglob("*.py"))
+    assert {"plots.py", "variables.py", "guidance/base.py", "wind/sinusoidal.py"} <= {f.relative_to(copy).as_posix() for f in sources}
+    seen = {here}
+    for f in sources:
+        text = f.read_text()
+        f.write_text(text + "# changed\n")
+        seen.add(store.code_hash())
+        f.write_text(text)
+    assert len(seen) == len(sources) + 1
+    assert store.code_hash() == here
+    (copy / "wind" / "new_model.py").write_text("X = 1\n")
+    with_new = store.code_hash()
+    assert with_new not in seen
+    (copy / "notes.txt").write_text("not source")
+    assert store.code_hash() == with_new  # the Python sources only
+
+
 def test_resume_with_other_numerics_flags_is_refused(reference, tmp_path, monkeypatch):
     """XLA flags that can change bits (here FMA allowed) are part of the code identity;
     those that only set threads or devices are not."""

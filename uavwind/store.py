@@ -6,6 +6,9 @@ chunks) and ``manifest.json``, the store's commit log:
 * ``config_hash``: SHA-256 of the resolved config (canonical JSON), and the config itself;
 * ``chunks``: for every finished work chunk, the SHA-256 of each zarr chunk file it wrote.
 
+``code_hash`` (every module of the package and the XLA flags that can change numbers) and
+the package versions are recorded too: a resume across a change of either is refused.
+
 A chunk counts as done only once the manifest lists it.  Each zarr file is written
 atomically (zarr's ``LocalStore`` writes to a temporary file and renames it) and the
 manifest is replaced atomically after the chunk's files are on disk, so a crash leaves
@@ -47,11 +50,10 @@ def config_hash(config_dict: dict) -> str:
     return hashlib.sha256(json.dumps(config_dict, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-# The modules that decide a trajectory's numbers (``__init__`` sets the XLA flags): a resume
-# across a change to any of them would mix two programs' results in one dataset, so the
-# manifest records their hash.
-_NUMERICS = ("__init__.py", "normalization.py", "aircraft.py", "trig.py", "wind", "dynamics.py", "tracking.py",
-             "flight.py", "guidance", "montecarlo.py")
+# The package, every module of which goes into the code hash: a resume across a change to
+# one that decides the numbers would mix two programs' results in one dataset, and a list
+# of those modules kept by hand would miss the next one.
+PACKAGE_ROOT = Path(__file__).resolve().parent
 
 
 # XLA flags that set threads or devices, not a trajectory's numbers (each device runs the
@@ -66,14 +68,12 @@ def numerics_flags() -> str:
 
 
 def code_hash() -> str:
-    """SHA-256 of the source of the modules that determine the simulated numbers, and of
-    the XLA flags that can change them (``numerics_flags``)."""
-    root = Path(__file__).resolve().parent
+    """SHA-256 of the source of every module of the package (each ``*.py`` under
+    ``PACKAGE_ROOT``, by relative path), and of the XLA flags that can change the numbers
+    (``numerics_flags``)."""
     h = hashlib.sha256(numerics_flags().encode() + b"\0")
-    for name in _NUMERICS:
-        p = root / name
-        for f in sorted(p.rglob("*.py")) if p.is_dir() else [p]:
-            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    for rel in sorted(f.relative_to(PACKAGE_ROOT).as_posix() for f in PACKAGE_ROOT.rglob("*.py")):
+        h.update(rel.encode() + b"\0" + (PACKAGE_ROOT / rel).read_bytes())
     return h.hexdigest()
 
 
