@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from uavwind import api, metrics
+from uavwind import api, config, metrics, montecarlo, open_sweep
 from uavwind.cli import main
-from uavwind.results import SUMMARY_CSV, open_sweep
+from uavwind.results import SUMMARY_CSV
+from uavwind.variables import VARIABLES
 
 from conftest import CONFIGS
 
@@ -48,6 +49,19 @@ def test_sweep_equals_single_flights(small_sweep):
         )
         got = float(ds["mean_power"].sel(strategy=strategy, frequency=freq, seed=seed, heading=heading))
         assert math.isclose(got, r.mean_power, rel_tol=1e-12), (strategy, freq, seed, heading, got, r.mean_power)
+        # Every variable of the table, against the single flight's own account of it.
+        h, fs = r.health, r.final_state
+        single = {
+            "mean_power": r.mean_power, "energy_corrected_power": r.energy_corrected_power,
+            "nonfinite_steps": h["nonfinite_steps"], "below_vmin_fraction": h["below_vmin_fraction"],
+            "bound_fraction": list(h["bound_fraction"].values()), "rate_fraction": list(h["rate_fraction"].values()),
+            "guidance_events": list(h["guidance_events"].values()),
+            "final_heading_deg": fs["heading_deg"], "final_altitude_ft": fs["h_ft"], "final_airspeed_fts": fs["airspeed_fts"],
+        }
+        assert set(single) == set(VARIABLES)
+        for name, expected in single.items():
+            got = ds[name].sel(strategy=strategy, frequency=freq, seed=seed, heading=heading).values
+            np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9, err_msg=name)
         events = ds["guidance_events"].sel(strategy=strategy, frequency=freq, seed=seed, heading=heading).values
         assert list(events) == list(r.health["guidance_events"].values())
 
@@ -97,6 +111,36 @@ def test_results_round_trip(small_sweep):
     csv = pd.read_csv(out / SUMMARY_CSV)
     table = metrics.summary_table(back)
     np.testing.assert_allclose(csv["benefit_mean"].values, table["benefit_mean"].values, rtol=1e-12, equal_nan=True)
+
+
+def test_every_variable_and_coordinate_read_from_disk_has_units_and_long_name(small_sweep):
+    _, out = small_sweep
+    back = open_sweep(out)
+    for name, var in back.variables.items():  # data variables and coordinates
+        for attr in ("units", "long_name"):
+            assert isinstance(var.attrs.get(attr), str) and var.attrs[attr], (name, attr)
+    assert back["heading"].attrs["units"] == "deg" and back["frequency"].attrs["units"] == "rad/ft"
+    assert "heading" in back["heading"].attrs["long_name"] and "frequency" in back["frequency"].attrs["long_name"]
+    for name, v in VARIABLES.items():
+        assert back[name].attrs == v.attrs, name
+    assert back["final_altitude_ft"].attrs["units"] == "ft" and back["final_airspeed_fts"].attrs["units"] == "ft/s"
+
+
+def test_run_chunk_the_stored_dataset_and_the_table_have_the_same_variables(small_sweep):
+    """run_chunk's arrays, the variables on disk and the table's rows: one set, with the
+    table's dtype and dimensions, and run_chunk's values are the stored ones bit for bit."""
+    _, out = small_sweep
+    back = open_sweep(out)
+    plan = montecarlo.plan(config.load(QUICK, SMALL))
+    chunk = plan.chunks[1]
+    arrays = montecarlo.run_chunk(plan, chunk)
+    assert set(arrays) == set(back.data_vars) == set(VARIABLES)
+    region = {d: slice(*chunk.slices[d]) for d in chunk.slices}
+    for name, v in VARIABLES.items():
+        assert back[name].dims == plan.dims + v.dims, name
+        assert arrays[name].dtype == back[name].dtype == v.dtype, name
+        assert arrays[name].shape == plan.chunk_shape(chunk) + tuple(back.sizes[d] for d in v.dims), name
+        assert np.array_equal(arrays[name], back[name].isel(region).values, equal_nan=True), name
 
 
 def test_plot_redraws_figures_from_disk(small_sweep, capsys):
@@ -150,6 +194,28 @@ def test_benefit_statistics_known_answers():
     assert int(row["n_seeds"]) == 3
     nw = metrics.benefit(ds, reference="no_wind").sel(strategy="x").isel(frequency=0).values
     np.testing.assert_allclose(nw, (0.5 - np.array([0.9, 0.8, 0.7])) / 0.5)
+
+
+def test_benefit_and_its_statistics_say_what_they_are():
+    ref = np.ones((1, 1, 3, 2))
+    ds = _hand_dataset(np.concatenate([ref, 0.9 * ref]))
+    ds["mean_power"].attrs = {"units": "ft", "long_name": "stands for a measure with units"}
+    names = set()
+    for measure in metrics.MEASURES:
+        for reference in metrics.REFERENCES:
+            b = metrics.benefit(ds, measure, reference)
+            assert b.attrs["units"] == "1" and measure in b.attrs["long_name"], (measure, reference)
+            names.add(b.attrs["long_name"])
+    assert len(names) == 4  # each measure and reference named apart
+    st = metrics.seed_statistics(metrics.benefit(ds))
+    for name in ("mean", "ci_low", "ci_high", "n_seeds"):
+        assert st[name].attrs["units"] == "1" and st[name].attrs["long_name"], name
+    assert "lower" in st["ci_low"].attrs["long_name"] and "upper" in st["ci_high"].attrs["long_name"]
+    # A count is a count and an average keeps its input's units, whatever xarray carries along.
+    per_seed = ds["mean_power"].isel(heading=0)
+    st = metrics.seed_statistics(per_seed)
+    assert st["mean"].attrs["units"] == st["ci_high"].attrs["units"] == "ft" and st["n_seeds"].attrs["units"] == "1"
+    assert metrics.heading_average(ds).attrs["units"] == "ft" and metrics.excluded(ds).attrs["units"] == "1"
 
 
 def test_exclusion_rule_is_paired():
