@@ -231,7 +231,7 @@ def test_exclusion_rule_is_paired():
     "override, needle",
     [
         ({"sweep.headings_deg": []}, "headings_deg"),
-        ({"sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [0.01, 0.0]}, "frequencies_rad_per_ft"),
+        ({"sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [0.01, 0.0]}, "frequency_rad_per_ft"),
         ({"sweep.seeds": 0}, "seeds"),
         ({"sweep.strategies": ["airspeed", "exact"]}, "reference"),
     ],

@@ -594,9 +594,3 @@ def markdown_reference() -> str:
         for key, spec in keys.items():
             lines.append(f"| `[{section}]` | `{key}` | {spec.doc} | `{spec.example}` |")
     return "\n".join(lines)
-
-
-def key_spec(dotted: str) -> Key:
-    """The schema entry (checker and documentation) of a dotted key such as ``"simulation.heading_deg"``."""
-    sec, _, key = dotted.rpartition(".")
-    return SCHEMA[sec][key]
