@@ -20,6 +20,7 @@ QUICK = Path(__file__).resolve().parent.parent / "configs" / "quick.toml"
 
 
 def main():
+    uavwind.setup()
     out = {}
     curves = {}
     for dtype in ("float64", "float32"):

@@ -98,6 +98,7 @@ def main(argv=None):
     ap.add_argument("--from-results", action="store_true", help="write the report from --out without simulating")
     ap.add_argument("--resume", action="store_true", help="finish the sweeps in --out (only their missing chunks)")
     args = ap.parse_args(argv)
+    uavwind.setup()  # float64 and the XLA flags, before anything starts JAX
     overrides = dict(parse_assignment(s) for s in args.set)
     out = Path(args.out)
     if args.from_results:

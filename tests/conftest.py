@@ -1,6 +1,6 @@
 """Shared fixtures and helpers of the uavwind test suite.
 
-Importing uavwind enables float64 (it sets ``jax_enable_x64``).  Compiles are the expensive
+``uavwind.setup()`` runs here, before any test (it enables float64).  Compiles are the expensive
 part of this suite: ``uavwind.api.run_jit`` is one jitted function keyed by (wind model,
 strategy, schedule, record), so every flight here uses one of a few schedules (40, 100, 200
 and 1200 s at update_s = 4, dt_s = 0.02) and each distinct simulation is computed once per
@@ -21,11 +21,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import uavwind  # noqa: F401  (enables float64)
+import uavwind
 from uavwind import api
 from uavwind.aircraft import Aircraft
 from uavwind.guidance.base import GuidanceEvents
 from uavwind.tracking import Command
+
+uavwind.setup()  # float64 and the XLA flags, before any test makes an array
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIGS = REPO / "configs"

@@ -19,7 +19,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import uavwind  # noqa: F401  (enables float64)
 from uavwind import cli
 from uavwind.aircraft import v_min, v_ref
 from uavwind.guidance import LevelWind, derivatives, projected_power

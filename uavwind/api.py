@@ -13,6 +13,7 @@ import jax
 import numpy as np
 
 from . import config as config_mod
+from . import runtime
 from .aircraft import trim_power
 from .flight import run
 from .normalization import Problem, normalize, wind_key
@@ -23,8 +24,13 @@ run_jit = jax.jit(run, static_argnames=("wind_model", "strategy", "schedule", "r
 
 
 def problem(config, overrides: Mapping[str, Any] | None = None, **sections) -> Problem:
-    """The normalized ``Problem`` of a config (path, dict or Config) with overrides."""
-    return normalize(config_mod.load(config, overrides, **sections))
+    """The normalized ``Problem`` of a config (path, dict or Config) with overrides.
+
+    Calls ``uavwind.setup()`` (after the config is validated, before any array is made).
+    """
+    cfg = config_mod.load(config, overrides, **sections)
+    runtime.setup()
+    return normalize(cfg)
 
 
 def simulate(config, overrides: Mapping[str, Any] | None = None, *, seed_index: int = 0, record: bool = False, **sections) -> SimulationResult:
@@ -40,7 +46,7 @@ def simulate(config, overrides: Mapping[str, Any] | None = None, *, seed_index: 
     Returns:
         ``SimulationResult``.
     """
-    prob = problem(config, overrides, **sections)
+    prob = problem(config, overrides, **sections)  # sets the runtime up
     key = wind_key(prob.base_seed, seed_index)
     out = run_jit(prob.model, key, prob.wind_model, prob.strategy, prob.schedule, record)
     summary, records = out if record else (out, None)
@@ -148,6 +154,8 @@ def sweep(
 ):
     """Evaluate every ``[sweep] strategies`` over the grid; returns the labelled dataset.
 
+    Calls ``uavwind.setup()`` once the config is validated, before anything is computed.
+
     Args:
         config: a TOML path, a nested dict or a ``Config``.
         overrides, **sections: as for ``simulate``.
@@ -173,6 +181,7 @@ def sweep(
     from . import store as store_mod
 
     cfg = config_mod.load(config, overrides, **sections)
+    runtime.setup()
     plan = montecarlo.plan(cfg)
     backend_context = backends.get(backend)
     backend_options = {k: v for k, v in {"scheduler": scheduler, "workers": workers}.items() if v is not None}

@@ -64,13 +64,16 @@ def compute_chunk(config_json: str, index: int, devices: int | None = None) -> t
         ``({variable: array shaped like the chunk's block}, worker_identity())``.
     """
     from .montecarlo import run_chunk
+    from .runtime import setup
 
+    setup()  # the worker's own settings: its XLA_FLAGS (WORKER_ENV: one device, one thread)
     p = _plan(config_json)
     return run_chunk(p, p.chunks[index], devices), worker_identity()
 
 
 # A worker is one process with one thread and one XLA host device, so N workers on N cores
-# do not oversubscribe them; FMA stays off as in this process (see uavwind/__init__.py).
+# do not oversubscribe them; FMA stays off as in this process (see uavwind/runtime.py).  Set
+# before the worker's Python starts, so ``setup()`` in the worker finds them in force.
 WORKER_ENV = {
     "XLA_FLAGS": "--xla_force_host_platform_device_count=1 --xla_cpu_max_isa=AVX "
                  "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import config as config_mod
-from . import montecarlo
+from . import montecarlo, runtime
 from .config import ConfigError
 
 STRATEGIES = ["reference", "airspeed", "airspeed+heading"]
@@ -181,12 +181,14 @@ def _compile_times(plan):
 
 
 def bench(quick: bool = False) -> dict:
-    """Run every measurement; returns the JSON object of ``uavwind bench --json``."""
+    """Run every measurement (after ``uavwind.setup()``); returns the JSON object of
+    ``uavwind bench --json``, with the runtime settings it ran under in ``"runtime"``."""
+    settings = runtime.setup()
     window = {} if quick else {"simulation.duration_s": THROUGHPUT_WINDOW_S}
     plan = _workload(quick, **window)
     n_dev = len(montecarlo.devices())
     out = {"workload": {"trajectories": plan.trajectories, "steps": plan.problem.schedule.steps, "quick": quick,
-                        "devices": n_dev, "strategies": STRATEGIES}}
+                        "devices": n_dev, "strategies": STRATEGIES}, "runtime": settings.to_dict()}
     t64, r64 = _timed_chunk(plan, label="production float64")
     out["throughput_f64"] = _steps(plan) / t64
     t1, _ = _timed_chunk(plan, devices=1, label="production float64, one device")
