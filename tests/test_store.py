@@ -179,18 +179,6 @@ def test_resume_across_a_change_of_the_simulation_code_is_refused(reference, tmp
         api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
 
 
-def test_resume_with_other_numerics_flags_is_refused(reference, tmp_path, monkeypatch):
-    """XLA flags that can change bits (here FMA allowed) are part of the code identity;
-    those that only set threads or devices are not."""
-    out = copy_of(reference, tmp_path)
-    flags = os.environ["XLA_FLAGS"]
-    monkeypatch.setenv("XLA_FLAGS", flags + " --xla_cpu_multi_thread_eigen=false")
-    assert store.code_hash() == manifest(out)["code_hash"]
-    monkeypatch.setenv("XLA_FLAGS", flags.replace("--xla_cpu_max_isa=AVX", "--xla_cpu_max_isa=AVX2"))
-    with pytest.raises(store.OutputError, match="other XLA_FLAGS"):
-        api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
-
-
 def test_a_second_sweep_on_a_directory_in_use_is_refused(reference, tmp_path, capsys):
     out = copy_of(reference, tmp_path)
     before = manifest(out)

@@ -45,11 +45,27 @@ def _plan(config_json: str):
 
 
 def worker_identity() -> dict:
-    """What must agree between the client and every worker for bit-identical numbers."""
+    """What must agree between the client and every worker for bit-identical numbers: the
+    simulation code, the package versions and the runtime settings that can change numbers
+    (``runtime.numerics``; device and thread counts do not count)."""
     from .results import versions
+    from .runtime import setup
     from .store import code_hash
 
-    return {"code_hash": code_hash(), "versions": versions()}
+    return {"code_hash": code_hash(), "versions": versions(), "runtime": setup().numerics()}
+
+
+def identity_changes(worker: dict, mine: dict) -> list[str]:
+    """What differs between a worker's ``worker_identity()`` and this process's, one phrase
+    each: "runtime.x64: worker False, here True"."""
+    from .store import differing_keys
+
+    def at(d, dotted):
+        for k in dotted.split("."):
+            d = d.get(k) if isinstance(d, dict) else None
+        return d
+
+    return [f"{k}: worker {at(worker, k)!r}, here {at(mine, k)!r}" for k in differing_keys(worker, mine)]
 
 
 def compute_chunk(config_json: str, index: int, devices: int | None = None) -> tuple[dict, dict]:
@@ -121,7 +137,8 @@ def dask(*, devices: int | None = None, scheduler: str | None = None, workers: i
     A worker that dies mid-chunk has its task rescheduled by the scheduler (Dask's
     ``distributed.scheduler.allowed-failures`` times).  Results go back to this process,
     which alone writes the store, so workers need no shared filesystem.  A worker whose
-    simulation code or package versions differ from this process's is refused.
+    simulation code, package versions or numerics settings differ from this process's is
+    refused.
     """
     distributed = import_distributed()
     cluster = None
@@ -163,9 +180,9 @@ def _run_on(client, distributed, plan, chunks, devices=None):
             ) from e
         if identity != mine:
             raise ConfigError(
-                f"a Dask worker runs other code than this process (worker {identity['versions']}, code "
-                f"{identity['code_hash'][:12]}; here {mine['versions']}, code {mine['code_hash'][:12]}); its numbers "
-                "would not match: install the same uavwind and JAX on every worker"
+                f"a Dask worker runs other code or settings than this process ({'; '.join(identity_changes(identity, mine))});"
+                " its numbers would not match: install the same uavwind and JAX on every worker and start it with the "
+                "same XLA_FLAGS"
             )
         fut.release()
         yield chunk, arrays

@@ -4,6 +4,8 @@ A results directory holds ``results.zarr`` (the labelled dataset, zarr chunks = 
 chunks) and ``manifest.json``, the store's commit log:
 
 * ``config_hash``: SHA-256 of the resolved config (canonical JSON), and the config itself;
+* ``code_hash``, ``versions`` and ``runtime`` (``uavwind.setup()``'s settings in force): a
+  resume under others is refused;
 * ``chunks``: for every finished work chunk, the SHA-256 of each zarr chunk file it wrote.
 
 A chunk counts as done only once the manifest lists it.  Each zarr file is written
@@ -25,6 +27,7 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import runtime
 from .config import ConfigError
 
 MANIFEST = "manifest.json"
@@ -48,22 +51,12 @@ _NUMERICS = ("__init__.py", "normalization.py", "aircraft.py", "trig.py", "wind"
              "flight.py", "guidance", "montecarlo.py")
 
 
-# XLA flags that set threads or devices, not a trajectory's numbers (each device runs the
-# same single-device program); every other flag in XLA_FLAGS is part of the code hash.
-_LAYOUT_FLAGS = ("xla_force_host_platform_device_count", "xla_cpu_multi_thread_eigen", "intra_op_parallelism_threads")
-
-
-def numerics_flags() -> str:
-    """The XLA_FLAGS of this process that can change numbers (e.g. ``--xla_cpu_max_isa``), sorted."""
-    flags = os.environ.get("XLA_FLAGS", "").split()
-    return " ".join(sorted(f for f in flags if f.lstrip("-").split("=")[0] not in _LAYOUT_FLAGS))
-
-
 def code_hash() -> str:
-    """SHA-256 of the source of the modules that determine the simulated numbers, and of
-    the XLA flags that can change them (``numerics_flags``)."""
+    """SHA-256 of the source of the modules that determine the simulated numbers (the
+    runtime settings that can change them are recorded and compared on their own:
+    ``runtime.numerics``)."""
     root = Path(__file__).resolve().parent
-    h = hashlib.sha256(numerics_flags().encode() + b"\0")
+    h = hashlib.sha256()
     for name in _NUMERICS:
         p = root / name
         for f in sorted(p.rglob("*.py")) if p.is_dir() else [p]:
@@ -260,9 +253,14 @@ def prepare(out, plan, *, overwrite: bool = False, resume: bool = False) -> Path
             if manifest.get("code_hash") != code_hash():
                 raise OutputError(
                     f"{path}: --resume with a changed simulation code (uavwind {manifest.get('versions', {}).get('uavwind')} "
-                    "with other sources of the modules that decide the numbers, or other XLA_FLAGS than "
-                    f"{manifest.get('xla_flags', '(not recorded)')!r}); its finished chunks would mix with "
-                    "new ones. Resume with the code and flags that started it, or pass --overwrite to start again"
+                    "with other sources of the modules that decide the numbers); its finished chunks would mix with "
+                    "new ones. Resume with the code that started it, or pass --overwrite to start again"
+                )
+            changed = runtime.numerics_changes(manifest.get("runtime", {}), runtime.setup().to_dict())
+            if changed:
+                raise OutputError(
+                    f"{path}: --resume under other runtime settings ({'; '.join(changed)}); its finished chunks would "
+                    "mix with new ones. Resume under the settings that started it (XLA_FLAGS), or pass --overwrite"
                 )
     if not _writable(path) or (path.exists() and not os.access(path, os.W_OK | os.X_OK)):
         raise OutputError(f"{path}: not writable")
@@ -345,7 +343,7 @@ def open_store(path: Path, plan, template, *, resume: bool) -> Store:
         from .results import versions
 
         store._manifest = {"format": FORMAT, "config_hash": config_hash(cfg), "config": cfg,
-                           "code_hash": code_hash(), "xla_flags": numerics_flags(), "versions": versions(),
+                           "code_hash": code_hash(), "runtime": runtime.setup().to_dict(), "versions": versions(),
                            "layout": [{d: list(sl) for d, sl in c.slices.items()} for c in plan.chunks],
                            "chunks": {}}
         _write_json_atomic(path / MANIFEST, store._manifest)
