@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import uavwind
 from uavwind import cli
 from uavwind.aircraft import v_min, v_ref
 from uavwind.guidance import LevelWind, derivatives, projected_power
