@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import uavwind  # noqa: F401  (enables float64)
+import uavwind
 from uavwind import cli
 from uavwind.aircraft import v_min, v_ref
 from uavwind.guidance import LevelWind, derivatives, projected_power
