@@ -18,7 +18,7 @@ distributed = pytest.importorskip("distributed")
 from uavwind import api, backends  # noqa: E402
 
 from conftest import CONFIGS  # noqa: E402
-from test_store import FAULT, assert_identical  # noqa: E402
+from helpers import FAULT, assert_identical  # noqa: E402
 
 QUICK = CONFIGS / "quick.toml"
 

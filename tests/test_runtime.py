@@ -24,7 +24,7 @@ from uavwind.cli import main
 from uavwind.results import versions
 
 from conftest import CONFIGS, REPO
-from test_store import FAULT, QUICK, manifest
+from helpers import FAULT, QUICK, manifest
 
 CORES = os.cpu_count() or 1
 NOWIND = str(CONFIGS / "nowind.toml")

@@ -4,7 +4,7 @@ A backend is a context manager ``backend(*, devices, **options)``; entering it m
 backend ready (for Dask: connects to the scheduler or starts a ``LocalCluster``, before any
 results directory is touched) and gives a function ``run(plan, chunks) -> iterator of
 (chunk, arrays)`` that yields every given chunk once, in any order.  Adding a backend is
-adding one to ``BACKENDS``.  A chunk is a pure function of (resolved config, chunk index)
+registering one in ``BACKENDS``.  A chunk is a pure function of (resolved config, chunk index)
 (``compute_chunk``) and its random keys come from (base seed, seed index) alone, so every
 backend and chunking gives bit-identical numbers.
 """
@@ -17,6 +17,7 @@ import json
 import os
 
 from .config import ConfigError
+from .registry import Registry
 
 
 class ChunkFailed(RuntimeError):
@@ -188,12 +189,14 @@ def _run_on(client, distributed, plan, chunks, devices=None):
         yield chunk, arrays
 
 
-BACKENDS = {"local": local, "dask": dask}
+BACKENDS = Registry("backend")
+BACKENDS.register("local", local)
+BACKENDS.register("dask", dask)
 
 
 def get(name: str):
     """The backend context manager called ``name``."""
     try:
-        return BACKENDS[name]
-    except KeyError:
-        raise ConfigError(f"--backend {name!r}: unknown; choose one of {', '.join(BACKENDS)}") from None
+        return BACKENDS.get(name)
+    except KeyError as e:
+        raise ConfigError(f"--backend {name!r}: {e.args[0]}") from None

@@ -1,0 +1,33 @@
+"""Helpers shared by several test modules (import them from here, never from another test module)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import xarray as xr
+
+from uavwind import store
+
+from conftest import CONFIGS
+
+QUICK = CONFIGS / "quick.toml"
+# 4 chunks of 2 strategies x 2 seeds x 12 headings, 200 s flights: about a second each.
+FAULT = {
+    "sweep.strategies": ["reference", "airspeed+heading"],
+    "sweep.headings_deg": [30.0 * i for i in range(12)],
+    "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-3, 5e-3, 2e-2, 5e-2],
+    "sweep.seeds": 2,
+    "sweep.values_per_chunk": 1,
+}
+CHUNKS = 4
+
+
+def assert_identical(a: xr.Dataset, b: xr.Dataset):
+    assert set(a.data_vars) == set(b.data_vars)
+    for name in a.data_vars:
+        assert np.array_equal(a[name].values, b[name].values, equal_nan=True), name
+
+
+def manifest(path):
+    return json.loads((path / store.MANIFEST).read_text())
