@@ -42,8 +42,10 @@ def test_extra_axes_are_coordinates_with_their_key_units():
                                                               "aircraft.bank_rate_deg_per_s": [5.0, 10.0]}})
     plan = montecarlo.plan(cfg)
     coords = dataset.sweep_template(plan).coords
-    assert coords["wind.sinusoidal.eps_m"].attrs == {"long_name": "relative amplitude of the speed modulation", "units": "1"}
-    assert coords["aircraft.bank_rate_deg_per_s"].attrs == {"long_name": "bank-angle rate limit", "units": "deg/s"}
+    assert coords["wind.sinusoidal.eps_m"].attrs == {"long_name": "relative amplitude of the speed modulation", "units": "1",
+                                                     "key": "wind.sinusoidal.eps_m"}
+    assert coords["aircraft.bank_rate_deg_per_s"].attrs == {"long_name": "bank-angle rate limit", "units": "deg/s",
+                                                           "key": "aircraft.bank_rate_deg_per_s"}
     for ax in plan.axes:
         assert (ax.long_name, ax.units) == key_metadata(ax.key)
     for name, c in coords.items():

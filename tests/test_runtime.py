@@ -164,7 +164,7 @@ def test_a_dask_worker_with_other_settings_is_named():
 # ---------------------------------------------------------------- resume under other settings
 
 # One chunk of test_store's FAULT grid: the same compiled program.
-ONE_CHUNK = {**FAULT, "sweep.frequencies_rad_per_ft": FAULT["sweep.frequencies_rad_per_ft"][:1]}
+ONE_CHUNK = {**FAULT, "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": FAULT["sweep.axes.wind.sinusoidal.frequency_rad_per_ft"][:1]}
 ONE_CHUNK_SETS = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in ONE_CHUNK.items()), [])
 
 

@@ -6,7 +6,7 @@ registering it once, and every error for an unknown name reads the same way.
 
 from __future__ import annotations
 
-from typing import Generic, Iterator, TypeVar
+from typing import Any, Generic, Iterator, Mapping, TypeVar
 
 T = TypeVar("T")
 
@@ -65,3 +65,9 @@ class Registry(Generic[T]):
     def __getitem__(self, name: str) -> T:
         return self.get(name)
 
+
+
+def no_rules(table: Mapping[str, Any]) -> list:
+    """The cross-key rules of a component table that has none."""
+    del table
+    return []

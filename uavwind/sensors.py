@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, NamedTuple
 
 from .dynamics import FlightState
-from .registry import Registry
+from .registry import Registry, no_rules
 from .wind.base import WindSample
 
 
@@ -41,11 +41,6 @@ class Measurement(NamedTuple):
 
     state: FlightState
     wind: WindSample
-
-
-def _no_rules(table: Mapping[str, Any]) -> list:
-    del table
-    return []
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,7 +60,7 @@ class SensorModel:
     measure: Callable[[Any, FlightState, WindSample, Any], Measurement]
     normalize: Callable[[Mapping[str, Any], Any], Any]
     keys: Mapping[str, Any] = field(default_factory=dict)
-    check: Callable[[Mapping[str, Any]], list] = _no_rules
+    check: Callable[[Mapping[str, Any]], list] = no_rules
 
 
 SENSORS: Registry[SensorModel] = Registry("sensor model")

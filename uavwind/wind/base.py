@@ -22,7 +22,7 @@ from typing import Any, Callable, Mapping, NamedTuple
 
 import jax.numpy as jnp
 
-from ..registry import Registry
+from ..registry import Registry, no_rules
 
 
 def ordered_sum(terms):
@@ -64,11 +64,6 @@ class WindSample(NamedTuple):
     rate: jnp.ndarray
 
 
-def _no_rules(table: Mapping[str, Any]) -> list:
-    del table
-    return []
-
-
 @dataclass(frozen=True, eq=False)
 class WindModel:
     """A named wind-field model (module docstring).  Compared by identity, so it can be a
@@ -88,7 +83,7 @@ class WindModel:
     sample: Callable[[Any, jnp.ndarray, jnp.ndarray], WindSample]
     normalize: Callable[[Mapping[str, Any], Any], Any]
     keys: Mapping[str, Any] = field(default_factory=dict)
-    check: Callable[[Mapping[str, Any]], list] = _no_rules
+    check: Callable[[Mapping[str, Any]], list] = no_rules
 
 
 WIND_MODELS: Registry[WindModel] = Registry("wind model")
