@@ -250,19 +250,6 @@ def _short(value) -> str:
     return f"{value:.3g}" if isinstance(value, (int, float, np.number)) else str(value)
 
 
-def _nearest(values, target) -> int:
-    """Index of the value nearest ``target`` (in log distance where all are positive numbers)."""
-    values = list(values)
-    if target in values:
-        return values.index(target)
-    try:
-        v, t = np.asarray(values, dtype=float), float(target)
-    except (TypeError, ValueError):
-        return 0
-    distance = np.abs(np.log(v / t)) if np.all(v > 0) and t > 0 else np.abs(v - t)
-    return int(np.argmin(distance))
-
-
 def sample_point(plan) -> dict:
     """The grid point of the sample-trajectory figure: ``{"strategy", "seed", key: value}``.
 
@@ -270,11 +257,13 @@ def sample_point(plan) -> dict:
     first heading, and on every other axis the value nearest the config's own value of that
     key (e.g. the paper's 0.05 rad/ft for the sinusoid's frequency).
     """
+    from .metrics import nearest
+
     strategy = "safeguarded" if "safeguarded" in plan.strategies else plan.strategies[-1]
     point = {"strategy": strategy, "seed": 0}
     for ax in plan.axes[:-1]:
         sec, _, key = ax.key.rpartition(".")
-        point[ax.key] = ax.values[_nearest(ax.values, plan.config[sec][key])]
+        point[ax.key] = ax.values[nearest(ax.values, plan.config[sec][key])]
     point[plan.axes[-1].key] = plan.axes[-1].values[0]
     return point
 

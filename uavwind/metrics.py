@@ -116,3 +116,16 @@ def summary_table(ds: xr.Dataset):
     out = pd.concat(frames, ignore_index=True)
     out = out.rename(columns={"frequency": "frequency_rad_per_ft", "mean": "benefit_mean", "ci_low": "benefit_ci_low", "ci_high": "benefit_ci_high"})
     return out
+
+
+def nearest(values, target) -> int:
+    """Index of the value nearest ``target`` (in log distance where all are positive numbers)."""
+    values = list(values)
+    if target in values:
+        return values.index(target)
+    try:
+        v, t = np.asarray(values, dtype=float), float(target)
+    except (TypeError, ValueError):
+        return 0
+    distance = np.abs(np.log(v / t)) if np.all(v > 0) and t > 0 else np.abs(v - t)
+    return int(np.argmin(distance))

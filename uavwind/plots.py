@@ -121,9 +121,9 @@ def _config_value(ds, dim):
 
 
 def _nearest_index(ds, dim) -> int:
-    from .api import _nearest
+    from .metrics import nearest
 
-    return _nearest(list(ds[dim].values), _config_value(ds, dim))
+    return nearest(list(ds[dim].values), _config_value(ds, dim))
 
 
 def benefit_figure(ds, path_stem):

@@ -26,7 +26,7 @@ from typing import Any, Callable, ClassVar, Mapping, NamedTuple
 import jax.numpy as jnp
 
 from ..aircraft import Aircraft
-from ..config import Key
+from ..settings import Key
 from ..registry import Registry
 from ..sensors import Measurement
 from ..tracking import Command

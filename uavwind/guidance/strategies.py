@@ -25,7 +25,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from ..config import boolean, integer, integers
+from ..settings import boolean, integer, integers
 from ..wind.base import ordered_sum
 from .base import Strategy, register
 from .problem import DECISIONS, OneStepProblem

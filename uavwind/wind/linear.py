@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..config import matrix, vector
+from ..settings import matrix, vector
 from .base import WindModel, WindSample, matvec, register
 
 

@@ -18,7 +18,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..config import number, vector
+from ..settings import number, vector
 from ..trig import sincos
 from .base import WindModel, WindSample, dot, register
 
