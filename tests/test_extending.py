@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 import uavwind
-from uavwind import api, config, guidance, sensors, wind
+from uavwind import api, config, guidance, sensors, settings, wind
 from uavwind.guidance import GuidanceEvents, Strategy
 from uavwind.normalization import wind_key
 
@@ -73,7 +73,7 @@ def components():
     guidance.register("test-recorder-turning", Recorder(turn_deg=20.0))
     sensors.register(sensors.SensorModel(
         "test-noise", _noise, lambda table, scales: scales.speed(table["sigma_fts"]),
-        keys={"sigma_fts": config.number("test: wind error [ft/s]", 0, default=3.0)},
+        keys={"sigma_fts": settings.number("test: wind error [ft/s]", 0, default=3.0)},
     ))
     yield namespace
     for registry, names in ((wind.WIND_MODELS, ["rotating"]), (sensors.SENSORS, ["wind_bias", "test-noise"]),
@@ -139,16 +139,12 @@ def test_simulate_a_new_wind_model_with_a_stateful_strategy(components):
 def test_strategy_options_come_from_the_guidance_table():
     cfg = _config(wind={"model": "rotating"}, guidance={"strategy": "upwind", "upwind_gain": 0.25})
     prob = uavwind.problem(cfg)
-    assert prob.strategy == components_upwind(0.25)
+    assert prob.strategy == type(guidance.get("upwind"))(gain=0.25)
     # gain 0.25 over 25 updates: the filtered wind is 1 - 0.75^25 of the true one (turn rate 0).
     cfg["wind.rotating"] = {"turn_rate_deg_per_s": 0.0}
     _, summary = _flight(cfg)
     filtered = np.hypot(*summary.strategy_state.wind) * prob.scales.speed_fts
     np.testing.assert_allclose(filtered, 20.0 * (1.0 - 0.75**25), rtol=1e-9)
-
-
-def components_upwind(gain):
-    return guidance.STRATEGIES.get("upwind").__class__(gain=gain)
 
 
 def test_biased_sensor_changes_what_the_strategy_sees_and_nothing_else():

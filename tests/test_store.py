@@ -24,7 +24,6 @@ from uavwind import api, open_sweep, store
 from uavwind.cli import main
 from uavwind.results import SWEEP_STORE
 
-from conftest import CONFIGS
 
 from helpers import CHUNKS, FAULT, QUICK, assert_identical, manifest  # noqa: F401  (shared with test_dask, test_runtime)
 

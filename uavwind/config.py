@@ -20,13 +20,15 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
+
+import numpy as np
 
 # The bundled configs (a link to the top-level configs/ folder, packaged with the wheel).
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
-from .settings import Key, _is_number, boolean, choice, integer, integers, matrix, number, vector  # noqa: F401  (re-exported)
+from .settings import Key, boolean, choice, integer, integers, is_number, matrix, number, vector  # noqa: F401  (re-exported)
 
 
 class ConfigError(ValueError):
@@ -49,7 +51,7 @@ def _numbers(v, positive=False):
     return (
         isinstance(v, list)
         and len(v) > 0
-        and all(_is_number(x) and math.isfinite(x) and (x > 0 if positive else True) for x in v)
+        and all(is_number(x) and math.isfinite(x) and (x > 0 if positive else True) for x in v)
     )
 
 
@@ -57,7 +59,7 @@ def heading_grid(doc, example=""):
     def check(v):
         allowed = "a non-empty list of numbers, or a table {start, stop, step} with step > 0 and stop > start"
         if isinstance(v, dict):
-            ok = set(v) == {"start", "stop", "step"} and all(_is_number(v[k]) for k in v)
+            ok = set(v) == {"start", "stop", "step"} and all(is_number(v[k]) for k in v)
             return None if ok and v["step"] > 0 and v["stop"] > v["start"] else allowed
         return None if _numbers(v) else allowed
 
@@ -85,13 +87,11 @@ def axis_values(spec) -> list:
     log-spaced ``{min, max, count, include}`` or linear ``{start, stop, step}`` table.
     Numbers that agree to 1e-12 count once."""
     if isinstance(spec, dict) and "count" in spec:
-        import numpy as np
-
         return _dedupe_sorted(list(np.geomspace(spec["min"], spec["max"], spec["count"])) + list(spec.get("include", [])))
     if isinstance(spec, dict):
         n = math.ceil((spec["stop"] - spec["start"]) / spec["step"] - 1e-9)
         return [float(spec["start"] + i * spec["step"]) for i in range(n)]
-    if all(_is_number(x) for x in spec):
+    if all(is_number(x) for x in spec):
         return _dedupe_sorted(spec)
     return list(spec)
 
@@ -99,12 +99,12 @@ def axis_values(spec) -> list:
 def _axis_form_problem(v) -> str | None:
     if isinstance(v, dict):
         if {"min", "max", "count"} <= set(v) <= {"min", "max", "count", "include"}:
-            ok = _is_number(v["min"]) and _is_number(v["max"]) and 0 < v["min"] <= v["max"]
+            ok = is_number(v["min"]) and is_number(v["max"]) and 0 < v["min"] <= v["max"]
             ok = ok and isinstance(v["count"], int) and not isinstance(v["count"], bool) and v["count"] >= 1
             ok = ok and (("include" not in v) or v["include"] == [] or _numbers(v["include"], positive=True))
             return None if ok else AXIS_FORMS
         if set(v) == {"start", "stop", "step"}:
-            ok = all(_is_number(v[k]) for k in v) and v["step"] > 0 and v["stop"] > v["start"]
+            ok = all(is_number(v[k]) for k in v) and v["step"] > 0 and v["stop"] > v["start"]
             return None if ok else AXIS_FORMS
         return AXIS_FORMS
     if not isinstance(v, list) or not v:
@@ -145,16 +145,22 @@ def _strategies():
     return STRATEGIES.names()
 
 
-def _wind_models():
+def _component_registries() -> dict:
+    """{section: registry} of the components chosen by ``[section] model`` (each with its
+    own ``[section.NAME]`` table); imported late: the components declare their keys with
+    ``settings``, and this module must not import them first."""
+    from .sensors import SENSORS
     from .wind import WIND_MODELS
 
-    return WIND_MODELS.names()
+    return {"wind": WIND_MODELS, "sensors": SENSORS}
+
+
+def _wind_models():
+    return _component_registries()["wind"].names()
 
 
 def _sensors():
-    from .sensors import SENSORS
-
-    return SENSORS.names()
+    return _component_registries()["sensors"].names()
 
 
 # The sections every config has.  Components add theirs (``schema``): a wind model its
@@ -232,15 +238,14 @@ def schema() -> dict[str, dict[str, Key]]:
     user's own module) is configurable like the built-in ones.
     """
     from .guidance import option_keys
-    from .sensors import SENSORS
-    from .wind import WIND_MODELS
 
+    registries = _component_registries()
     out: dict[str, dict[str, Key]] = {}
     for section, keys in CORE.items():
         out[section] = dict(keys)
         if section == "guidance":
             out[section].update(option_keys())
-        registry = {"wind": WIND_MODELS, "sensors": SENSORS}.get(section)
+        registry = registries.get(section)
         for name, component in (registry.items() if registry is not None else ()):
             if component.keys:
                 out[f"{section}.{name}"] = dict(component.keys)
@@ -255,11 +260,8 @@ def key_spec(dotted: str) -> Key:
 
 def _component_sections(data: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """{section: component} of the selected wind model and sensor model (their tables are required)."""
-    from .sensors import SENSORS
-    from .wind import WIND_MODELS
-
     out = {}
-    for kind, registry in (("wind", WIND_MODELS), ("sensors", SENSORS)):
+    for kind, registry in _component_registries().items():
         name = data.get(kind, {}).get("model")
         if name in registry and registry.get(name).keys:
             out[f"{kind}.{name}"] = registry.get(name)
@@ -287,12 +289,10 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
     elif not multiple(s["duration_s"], g["update_s"]):
         problems.append(("simulation", "duration_s", s["duration_s"], f"a whole multiple of guidance.update_s = {g['update_s']}"))
     from .guidance import STRATEGIES
-    from .sensors import SENSORS
-    from .wind import WIND_MODELS
 
     for name in dict.fromkeys([g["strategy"], *data["sweep"]["strategies"]]):
         problems += [("guidance", k, v, f"{allowed} (for strategy {name!r})") for k, v, allowed in STRATEGIES.get(name).check(g)]
-    for kind, registry in (("wind", WIND_MODELS), ("sensors", SENSORS)):
+    for kind, registry in _component_registries().items():
         for name, component in registry.items():
             section = f"{kind}.{name}"
             if section in data:

@@ -14,12 +14,10 @@ by at most rate * (stage time - step start).  The step-start control is the actu
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-
-from typing import Any
 
 from . import tracking
 from .aircraft import Aircraft, drag, v_min, v_ref

@@ -39,7 +39,7 @@ class Key:
         return self.default is _REQUIRED
 
 
-def _is_number(v):
+def is_number(v):
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
@@ -50,7 +50,7 @@ def number(doc, lo=None, hi=None, lo_open=False, hi_open=False, example="", **op
             allowed += f" {'>' if lo_open else '>='} {lo}"
         if hi is not None:
             allowed += f"{',' if lo is not None else ''} {'<' if hi_open else '<='} {hi}"
-        if not _is_number(v) or not math.isfinite(v):
+        if not is_number(v) or not math.isfinite(v):
             return allowed
         if lo is not None and (v < lo or (lo_open and v == lo)):
             return allowed
@@ -91,7 +91,7 @@ def choice(doc, names: Callable[[], list[str]], example="", **options):
 
 def vector(doc, n, example="", **options):
     def check(v):
-        if not isinstance(v, list) or len(v) != n or not all(_is_number(x) and math.isfinite(x) for x in v):
+        if not isinstance(v, list) or len(v) != n or not all(is_number(x) and math.isfinite(x) for x in v):
             return f"a list of {n} numbers"
         return None
 
@@ -111,7 +111,7 @@ def integers(doc, lo=1, example="", **options):
 def matrix(doc, n, example="", **options):
     def check(v):
         ok = isinstance(v, list) and len(v) == n
-        ok = ok and all(isinstance(r, list) and len(r) == n and all(_is_number(x) and math.isfinite(x) for x in r) for r in v)
+        ok = ok and all(isinstance(r, list) and len(r) == n and all(is_number(x) and math.isfinite(x) for x in r) for r in v)
         return None if ok else f"a {n}x{n} list of lists of numbers"
 
     return Key(check, doc, example, **options)

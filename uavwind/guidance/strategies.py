@@ -105,7 +105,8 @@ AUTODIFF = boolean(
 
 @dataclass(frozen=True)
 class SingleShot(Strategy):
-    """The paper's single second-order step over ``axes`` (Newton's step; NOTES 4.v)."""
+    """The paper's single second-order step over ``axes`` (Newton's step; NOTES 4.v).  B_1,
+    B_2 and B_3 of the paper are its airspeed, heading and both-axes instances."""
 
     axes: tuple = (0, 1)
     autodiff: bool = False
@@ -124,7 +125,6 @@ def _out(command_events, state):
     return command, state, events
 
 
-SingleShot.__doc__ += "  B_1, B_2 and B_3 of the paper are its airspeed, heading and both-axes instances."
 register("airspeed", SingleShot(_axes_of("airspeed")))
 register("heading", SingleShot(_axes_of("heading")))
 register("airspeed+heading", SingleShot(_axes_of("airspeed+heading")))
