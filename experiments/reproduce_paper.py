@@ -2,7 +2,7 @@
 
     python experiments/reproduce_paper.py                     # configs/paper.toml
     python experiments/reproduce_paper.py --config configs/quick.toml --set sweep.seeds=4
-    python experiments/reproduce_paper.py --resume   # finish an interrupted run (paper.toml: ~37 min here)
+    python experiments/reproduce_paper.py --resume   # finish an interrupted run, or start one (paper.toml: ~37 min here)
 
 Runs the main sweep, a linear-shear control and a uniform-wind control (same grid of
 headings and strategies, one frequency), then sets each claim of the paper beside the
@@ -23,6 +23,7 @@ from scipy import stats
 import uavwind
 from uavwind import metrics
 from uavwind.config import parse_assignment
+from uavwind.store import MANIFEST
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -89,6 +90,16 @@ def control_line(ds, measure):
     return {s: float(st["mean"].sel(strategy=s).isel(frequency=0)) for s in ds["strategy"].values if s != "reference"}
 
 
+def keep(directory: Path, resume: bool) -> dict:
+    """``sweep``'s options for one results directory: with ``--resume`` a directory holding
+    a sweep (its manifest) is finished and any other is started (a first run under
+    ``--resume`` loses nothing to a later interruption; ``sweep`` refuses a non-empty
+    directory that is not a sweep's); without it the directory is overwritten."""
+    if resume:
+        return {"resume": (directory / MANIFEST).exists()}
+    return {"overwrite": True}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=str(REPO / "configs" / "paper.toml"))
@@ -96,7 +107,8 @@ def main(argv=None):
     ap.add_argument("--out", default=str(HERE / "results"))
     ap.add_argument("--report", default=str(HERE / "REPORT.md"))
     ap.add_argument("--from-results", action="store_true", help="write the report from --out without simulating")
-    ap.add_argument("--resume", action="store_true", help="finish the sweeps in --out (only their missing chunks)")
+    ap.add_argument("--resume", action="store_true",
+                    help="finish the sweeps in --out (only their missing chunks); a sweep not started yet is started")
     args = ap.parse_args(argv)
     uavwind.setup()  # float64 and the XLA flags, before anything starts JAX
     overrides = dict(parse_assignment(s) for s in args.set)
@@ -104,10 +116,11 @@ def main(argv=None):
     if args.from_results:
         main_ds, shear, uniform = (uavwind.open_sweep(out / name) for name in ("main", "shear", "uniform"))
     else:
-        keep = {"overwrite": not args.resume, "resume": args.resume}
-        main_ds = uavwind.sweep(args.config, overrides, out=out / "main", **keep)
-        shear = uavwind.sweep(args.config, {**overrides, **SHEAR}, out=out / "shear", progress="quiet", **keep)
-        uniform = uavwind.sweep(args.config, {**overrides, **UNIFORM}, out=out / "uniform", progress="quiet", **keep)
+        main_ds = uavwind.sweep(args.config, overrides, out=out / "main", **keep(out / "main", args.resume))
+        shear = uavwind.sweep(args.config, {**overrides, **SHEAR}, out=out / "shear", progress="quiet",
+                              **keep(out / "shear", args.resume))
+        uniform = uavwind.sweep(args.config, {**overrides, **UNIFORM}, out=out / "uniform", progress="quiet",
+                                **keep(out / "uniform", args.resume))
 
     figs = Path(args.report).parent / "figures"
     figs.mkdir(exist_ok=True)

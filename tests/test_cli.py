@@ -112,3 +112,38 @@ def test_usage_errors_exit_2(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["fly", str(CONFIGS / "nowind.toml")])
     assert e.value.code == 2
+
+
+def test_bad_seed_index_exits_2(capsys):
+    assert cli.main(["simulate", str(CONFIGS / "nowind.toml"), "--seed-index", "-1"]) == 2
+    assert "seed_index -1: must be an integer >= 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # not an integer: argparse's usage error
+        cli.main(["simulate", str(CONFIGS / "nowind.toml"), "--seed-index", "1.5"])
+    assert e.value.code == 2 and "--seed-index" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed_index", [-1, 1.5, True, "2"])
+def test_api_seed_index_must_be_a_non_negative_integer(seed_index):
+    from uavwind import api
+    from uavwind.config import ConfigError
+
+    with pytest.raises(ConfigError, match="seed_index"):
+        api.simulate(CONFIGS / "nowind.toml", seed_index=seed_index)
+
+
+def test_seed_index_picks_the_wind_realization(capsys):
+    from uavwind import api
+
+    sets = ["--set", "simulation.duration_s=40", "--json"]
+    rc = cli.main(["simulate", str(CONFIGS / "quick.toml"), "--seed-index", "1"] + sets)
+    one = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert one["mean_power"] == api.simulate(CONFIGS / "quick.toml", {"simulation.duration_s": 40}, seed_index=1).mean_power
+    assert one["mean_power"] != api.simulate(CONFIGS / "quick.toml", {"simulation.duration_s": 40}).mean_power
+
+
+@pytest.mark.parametrize("tolerance", ["0", "-1e-10", "nan"])
+def test_check_hessian_tolerance_must_be_positive(capsys, tolerance):
+    assert cli.main(["check-hessian", "--samples", "2", f"--tolerance={tolerance}"]) == 2
+    err = capsys.readouterr().err
+    assert "--tolerance" in err and "> 0" in err

@@ -70,6 +70,16 @@ BAD_CONFIGS = [
     ("unknown-wind-model", '[wind]\nmodel = "tornado"\n', ["[wind]", "model", "'tornado'", "one of", *(f"'{m}'" for m in ["linear", "none", "sinusoidal", "uniform"])]),
     ("unknown-strategy", '[guidance]\nstrategy = "magic"\n', ["[guidance]", "strategy", "'magic'", "one of", "'reference'"]),
     ("top-level-key", "duration_s = 10.0\n", ["duration_s", "not allowed", "extends"]),
+    ("heading-360", "[sweep]\nheadings_deg = [0.0, 360.0]\n", ["headings_deg", "360.0", "[0, 360)"]),
+    ("heading-negative", "[sweep]\nheadings_deg = [-90.0, 0.0]\n", ["headings_deg", "-90.0", "[0, 360)"]),
+    ("heading-duplicate", "[sweep]\nheadings_deg = [0.0, 90.0, 90]\n", ["headings_deg", "distinct"]),
+    ("heading-range-past-360", "[sweep]\nheadings_deg = {start = 0.0, stop = 361.0, step = 60.0}\n",
+     ["headings_deg", "361.0", "[0, 360)"]),
+    ("heading-range-negative", "[sweep]\nheadings_deg = {start = -10.0, stop = 350.0, step = 10.0}\n",
+     ["headings_deg", "-10.0", "[0, 360)"]),
+    ("absurd-duration", "[simulation]\nduration_s = 1e12\n",
+     ["duration_s", "1000000000000.0", "5e+13 steps", "max_steps = 10000000", "raise max_steps"]),
+    ("max-steps-zero", "[simulation]\nmax_steps = 0\n", ["max_steps", "an integer >= 1"]),
 ]
 
 
@@ -235,6 +245,16 @@ def test_overrides_apply_and_validate():
         load(CONFIGS / "nowind.toml", simulation={"dt_s": 0.03})
     # overrides never mutate the base
     assert load(CONFIGS / "nowind.toml")["simulation"]["dt_s"] == 0.02
+
+
+def test_headings_and_step_budget_that_are_allowed():
+    sweep = schema()["sweep"]["headings_deg"]
+    assert sweep.check([0.0, 359.5]) is None and sweep.check({"start": 0.0, "stop": 360.0, "step": 5.0}) is None
+    assert sweep.check({"start": 0.0, "stop": 365.0, "step": 100.0}) is None  # 0, 100, 200, 300
+    long = load(CONFIGS / "quick.toml", {"simulation.duration_s": 400_000.0, "simulation.max_steps": 20_000_000})
+    assert long["simulation"]["max_steps"] == 20_000_000
+    with pytest.raises(ConfigError, match="max_steps"):
+        load(CONFIGS / "quick.toml", {"simulation.duration_s": 400_000.0})  # 2e7 steps: above the default budget
 
 
 def test_config_round_trips_through_to_dict():

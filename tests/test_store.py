@@ -10,6 +10,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -148,7 +149,8 @@ def test_resume_with_another_config_names_the_differing_keys(reference, tmp_path
     sets = [f"{k}={json.dumps(v)}" for k, v in {**FAULT, "sweep.seeds": 3, "guidance.dv_max_fts": 4.0}.items()]
     rc = main(["sweep", str(QUICK), "--out", str(out), "--resume", "--quiet"] + sum((["--set", s] for s in sets), []))
     err = capsys.readouterr().err
-    assert rc == 2 and "sweep.seeds" in err and "guidance.dv_max_fts" in err and "different config" in err
+    assert rc == 2 and "different config" in err
+    assert "sweep.seeds: 2 in the directory, 3 now" in err and "guidance.dv_max_fts: 5.0 in the directory, 4.0 now" in err
     assert manifest(out) == before
 
 
@@ -252,3 +254,161 @@ def test_sigkill_then_resume_is_identical_and_recomputes_only_missing_chunks(ref
     assert sorted(json.loads(ds.attrs["computed_chunks"])) == sorted(set(range(CHUNKS)) - done)
     assert_identical(ds, reference[0])
     assert_identical(open_sweep(out), reference[0])
+
+
+# ------------------------------------------------------------------ data safety (issue 12)
+
+
+def _tree(path) -> dict:
+    """{relative path: bytes (None for a directory)} of everything under ``path``."""
+    return {p.relative_to(path).as_posix(): (None if p.is_dir() else p.read_bytes()) for p in sorted(path.rglob("*"))}
+
+
+FAULT_SETS = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in FAULT.items()), [])
+
+
+def test_contents_tells_uavwind_files_from_the_users(tmp_path):
+    d = tmp_path / "res"
+    (d / SWEEP_STORE / "mean_power").mkdir(parents=True)
+    (d / SWEEP_STORE / "mean_power" / "0.0").write_text("x")
+    (d / "figures" / "mine").mkdir(parents=True)
+    for f in ("summary.csv", "trajectory.npz", "figures/benefit.png", "figures/mine/plot.png", "notes.txt"):
+        (d / f).write_text("x")
+    (d / store.MANIFEST).write_text(json.dumps({"format": 1, "chunks": {}, "outputs": ["figures/benefit.png"]}))
+    owned, foreign = store.contents(d)
+    assert foreign == ["figures/mine/", "notes.txt"]
+    assert sorted(p.relative_to(d).as_posix() for p in owned) == [
+        "figures/benefit.png", store.MANIFEST, SWEEP_STORE, "summary.csv", "trajectory.npz"]
+    shutil.rmtree(d / "figures" / "mine")
+    (d / "notes.txt").unlink()
+    owned, foreign = store.contents(d)
+    assert foreign == [] and "figures" in {p.name for p in owned}  # only uavwind's figures: the folder is its own
+
+
+def test_sweep_records_its_figures_in_the_manifest(reference):
+    _, out = reference
+    outputs = manifest(out)["outputs"]
+    assert outputs and all(o.startswith("figures/") for o in outputs)
+    assert {p.relative_to(out).as_posix() for p in (out / "figures").iterdir()} == set(outputs)
+
+
+def test_overwrite_refuses_a_directory_holding_the_users_files_and_deletes_nothing(reference, tmp_path, capsys):
+    out = copy_of(reference, tmp_path)
+    (out / "notes.txt").write_text("my notes")
+    (out / "figures" / "mine").mkdir()
+    (out / "figures" / "mine" / "sketch.png").write_bytes(b"mine")
+    before = _tree(out)
+    assert main(["sweep", str(QUICK), "--out", str(out), "--overwrite", "--quiet"] + FAULT_SETS) == 2
+    err = capsys.readouterr().err
+    assert "notes.txt" in err and "figures/mine/" in err and "did not write" in err and len(err.strip().splitlines()) == 1
+    assert _tree(out) == before
+
+
+def test_overwrite_replaces_what_uavwind_wrote(reference, tmp_path, monkeypatch):
+    out = copy_of(reference, tmp_path)
+    (out / "figures" / "benefit_vs_frequency.png").write_bytes(b"stale")  # listed in outputs: uavwind's
+    m = manifest(out)
+    m["outputs"].append("figures/old_figure.png")  # a figure an earlier version wrote
+    (out / store.MANIFEST).write_text(json.dumps(m))
+    (out / "figures" / "old_figure.png").write_bytes(b"old")
+    removed = []
+    real = store._remove
+    monkeypatch.setattr(store, "_remove", lambda entries: (removed.extend(entries), real(entries)))
+    ds = api.sweep(QUICK, FAULT, out=out, overwrite=True, progress="quiet")
+    assert json.loads(ds.attrs["computed_chunks"]) == list(range(CHUNKS))
+    assert {p.name for p in removed} == {SWEEP_STORE, store.MANIFEST, "summary.csv", "trajectory.npz", "figures"}
+    assert not (out / "figures" / "old_figure.png").exists()
+    assert (out / "figures" / "benefit_vs_frequency.png").read_bytes() != b"stale"
+    assert_identical(open_sweep(out), reference[0])
+
+
+def test_overwrite_of_a_non_empty_directory_without_a_manifest_is_refused(reference, tmp_path, capsys):
+    out = copy_of(reference, tmp_path)
+    (out / store.MANIFEST).unlink()  # e.g. a dataset copied here by hand: whose files are these?
+    before = _tree(out)
+    assert main(["sweep", str(QUICK), "--out", str(out), "--overwrite", "--quiet"] + FAULT_SETS) == 2
+    assert "no manifest.json" in capsys.readouterr().err
+    assert _tree(out) == before
+
+
+@pytest.mark.parametrize("make", ["missing", "empty"])
+def test_resume_of_a_directory_without_a_sweep_is_refused(tmp_path, capsys, make):
+    out = tmp_path / "typo"
+    if make == "empty":
+        out.mkdir()
+    assert main(["sweep", str(QUICK), "--out", str(out), "--resume", "--quiet"] + FAULT_SETS) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err and ("no such directory" if make == "missing" else "holds no sweep") in err
+    assert out.exists() == (make == "empty") and not (out.exists() and any(out.iterdir()))
+
+
+def test_reproduce_paper_resumes_only_directories_that_exist(tmp_path):
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("reproduce_paper", REPO / "experiments" / "reproduce_paper.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    (tmp_path / "started").mkdir()
+    (tmp_path / "started" / store.MANIFEST).write_text("{}")
+    (tmp_path / "empty").mkdir()
+    assert script.keep(tmp_path / "started", True) == {"resume": True}
+    assert script.keep(tmp_path / "first", True) == {"resume": False}  # a first run under --resume starts it
+    assert script.keep(tmp_path / "empty", True) == {"resume": False}
+    assert script.keep(tmp_path / "started", False) == {"overwrite": True}
+
+
+def test_resume_compares_values_not_their_spelling(reference, tmp_path):
+    out = copy_of(reference, tmp_path)
+    assert manifest(out)["config"]["simulation"]["duration_s"] == 200.0
+    ds = api.sweep(QUICK, {**FAULT, "simulation.duration_s": 200}, out=out, resume=True, progress="quiet")
+    assert json.loads(ds.attrs["computed_chunks"]) == []
+    assert store.config_hash({"a": {"b": 200}}) == store.config_hash({"a": {"b": 200.0}})
+    assert store.config_hash({"a": {"b": True}}) != store.config_hash({"a": {"b": 1.0}})
+
+
+def test_ctrl_c_in_the_run_loop_prints_the_resume_command_and_exits_130(reference, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "interrupted"
+    real = store.Store.write_chunk
+
+    def interrupt_at_third(self, chunk, part, wall_time_s):
+        if len(self.done) == 2:
+            raise KeyboardInterrupt
+        return real(self, chunk, part, wall_time_s)
+
+    monkeypatch.setattr(store.Store, "write_chunk", interrupt_at_third)
+    assert main(["sweep", str(QUICK), "--out", str(out), "--quiet"] + FAULT_SETS) == 130
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    prefix = "uavwind: interrupted; finish the sweep with: "
+    assert err.startswith(prefix)
+    cmd = shlex.split(err.strip()[len(prefix):])
+    assert cmd[:2] == ["uavwind", "sweep"] and "--resume" in cmd and cmd[cmd.index("--out") + 1] == str(out)
+    assert listed(out) == {0, 1}
+    monkeypatch.setattr(store.Store, "write_chunk", real)
+    assert main(cmd[1:]) == 0  # the printed command finishes it
+    assert listed(out) == set(range(CHUNKS))
+    assert_identical(open_sweep(out), reference[0])
+
+
+def test_sigint_during_compile_exits_at_once_with_one_line(reference, tmp_path):
+    out = tmp_path / "sigint"
+    env = {**os.environ, "UAVWIND_CACHE_DIR": ""}  # no cached program: the first chunk compiles
+    cmd = [sys.executable, "-m", "uavwind", "sweep", str(QUICK), "--out", str(out)] + FAULT_SETS
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+    try:
+        deadline = time.time() + 120
+        while not (out / store.MANIFEST).exists() and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.05)  # the manifest is written just before the first chunk compiles
+        proc.send_signal(signal.SIGINT)
+        sent = time.time()
+        _, err = proc.communicate(timeout=30)
+        waited = time.time() - sent
+    finally:
+        proc.kill()
+        proc.wait(timeout=60)
+    assert proc.returncode == 130, err
+    assert listed(out) == set(), "the signal landed after the first chunk; the test needs it during compile"
+    assert waited < 5.0 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "finish the sweep with: uavwind sweep" in err and "--resume" in err

@@ -87,6 +87,22 @@ def test_devices_option_is_validated(capsys):
     assert "--devices 0" in capsys.readouterr().err
 
 
+def test_more_devices_than_the_process_has_are_refused(tmp_path, capsys):
+    n = len(montecarlo.devices())
+    out = tmp_path / "out"
+    assert main(["sweep", str(QUICK), "--out", str(out), "--devices", str(n + 1), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"--devices {n + 1}" in err and f"has {n} CPU devices" in err and f"at most {n}" in err
+    assert not out.exists()
+
+
+def test_unknown_progress_mode_is_refused_before_anything_is_written(tmp_path):
+    out = tmp_path / "out"
+    with pytest.raises(config.ConfigError, match="progress='silent': must be one of 'auto', 'bar', 'lines', 'quiet'"):
+        api.sweep(QUICK, SMALL, out=out, progress="silent")
+    assert not out.exists()
+
+
 def test_strategies_share_the_wind_realization(small_sweep):
     """Common random numbers: the seeds give different winds, the strategies the same one."""
     ds, _ = small_sweep

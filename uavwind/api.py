@@ -40,15 +40,18 @@ def simulate(config, overrides: Mapping[str, Any] | None = None, *, seed_index: 
     Args:
         config: a TOML path, a nested dict, or a ``Config``.
         overrides: ``{"section.key": value}``.
-        seed_index: which wind realization of the base seed (a sweep's seed axis).
+        seed_index: which wind realization of the base seed (a sweep's seed axis), an
+            integer >= 0.
         record: keep the trajectory (every step) in ``result.trajectory``.
         **sections: ``section={key: value}`` overrides, e.g. ``simulation={"heading_deg": 135}``.
 
     Returns:
         ``SimulationResult``.
     """
+    if not isinstance(seed_index, (int, np.integer)) or isinstance(seed_index, bool) or seed_index < 0:
+        raise config_mod.ConfigError(f"seed_index {seed_index!r}: must be an integer >= 0 (a wind realization of the base seed)")
     prob = problem(config, overrides, **sections)  # sets the runtime up
-    key = wind_key(prob.base_seed, seed_index)
+    key = wind_key(prob.base_seed, int(seed_index))
     out = run_jit(prob.model, key, prob.components, prob.schedule, record)
     summary, records = out if record else (out, None)
     return _result(prob, summary, records)
@@ -111,6 +114,9 @@ def _result(prob: Problem, summary, records) -> SimulationResult:
     )
 
 
+PROGRESS_MODES = ("auto", "bar", "lines", "quiet")
+
+
 class _Progress:
     """A tqdm bar on a terminal, one line per chunk otherwise, nothing when quiet."""
 
@@ -171,7 +177,7 @@ def sweep(
             ``LocalCluster`` of ``workers`` single-threaded workers (default one per core).
         progress: "auto" (bar on a terminal, lines otherwise), "bar", "lines" or "quiet".
         devices: shard each chunk over at most this many CPU devices (default: all, one per
-            core); the numbers do not depend on it.
+            core; more than the process has is refused); the numbers do not depend on it.
 
     Returns:
         ``xarray.Dataset`` with dimensions (strategy, [extra axes], frequency, seed, heading).
@@ -185,7 +191,15 @@ def sweep(
     plan = montecarlo.plan(cfg)
     backend_context = backends.get(backend)
     backend_options = {k: v for k, v in {"scheduler": scheduler, "workers": workers}.items() if v is not None}
+    available = len(montecarlo.devices())
     montecarlo.devices(devices)  # validates the limit before anything is written
+    if backend == "local" and devices is not None and devices > available:
+        raise config_mod.ConfigError(
+            f"--devices {devices}: this process has {available} CPU devices (one per core, or as XLA_FLAGS sets); "
+            f"use at most {available}"
+        )
+    if progress not in PROGRESS_MODES:
+        raise config_mod.ConfigError(f"progress={progress!r}: must be one of {', '.join(map(repr, PROGRESS_MODES))}")
     if backend_options and backend != "dask":
         raise config_mod.ConfigError("--scheduler and --workers: only with --backend dask")
     if resume and out is None:

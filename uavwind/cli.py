@@ -1,13 +1,18 @@
 """Command line: ``uavwind simulate | ...``.  A thin layer over ``uavwind.api``.
 
-Bad input (a config or option that cannot be used) prints one message and exits with status 2.
+Bad input (a config or option that cannot be used) prints one message and exits with status 2;
+Ctrl-C prints one line (for a sweep: the command that finishes it) and exits with status 130.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import shlex
 import sys
+import threading
 
 from .backends import ChunkFailed
 from .config import ConfigError, parse_assignment
@@ -24,10 +29,80 @@ def _overrides(pairs):
     return dict(parse_assignment(p) for p in pairs or [])
 
 
+INTERRUPTED = 130  # the shell's status of a process ended by SIGINT (128 + 2)
+
+
+class Interrupted(Exception):
+    """Ctrl-C during a command; the message says what to do next.  ``running``: the work
+    still runs in its thread (only ``os._exit`` ends the process at once)."""
+
+    def __init__(self, message: str, running: bool):
+        super().__init__(message)
+        self.running = running
+
+
+def _interruptible(work, hint):
+    """``work()``, run in a thread while this (main) thread waits for it.
+
+    Python delivers Ctrl-C to the main thread only between bytecodes: a main thread inside
+    an XLA compile or a chunk's flights would not see it for minutes, a waiting one sees it
+    at once.  Returns ``work()``'s value or raises its exception; on Ctrl-C raises
+    ``Interrupted(hint())``.
+    """
+    box = {}
+
+    def target():
+        try:
+            box["value"] = work()
+        except BaseException as e:  # handed to the main thread, which decides
+            box["error"] = e
+
+    thread = threading.Thread(target=target, name="uavwind-work", daemon=True)
+    thread.start()
+    try:
+        while thread.is_alive():
+            thread.join(0.25)
+    except KeyboardInterrupt:
+        raise Interrupted(hint(), running=thread.is_alive()) from None
+    if isinstance(box.get("error"), KeyboardInterrupt):
+        raise Interrupted(hint(), running=False) from None
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def _stamp(path):
+    """Identity of a file's current version (a new one each atomic replace), or None."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns
+
+
+def _sweep_command(args, out, resume: bool) -> str:
+    """The ``uavwind sweep`` command line of ``args`` (with ``--resume``, or as given)."""
+    cmd = ["uavwind", "sweep", args.config, "--out", out]
+    for s in args.set or []:
+        cmd += ["--set", s]
+    if args.backend != "local":
+        cmd += ["--backend", args.backend]
+    for flag, value in (("--scheduler", args.scheduler), ("--workers", args.workers), ("--devices", args.devices)):
+        if value is not None:
+            cmd += [flag, str(value)]
+    if args.quiet:
+        cmd.append("--quiet")
+    if resume or args.resume:
+        cmd.append("--resume")
+    elif args.overwrite:
+        cmd.append("--overwrite")
+    return shlex.join(cmd)
+
+
 def _cmd_simulate(args):
     from . import api, plots
 
-    result = api.simulate(args.config, _overrides(args.set), record=args.plot is not None)
+    result = api.simulate(args.config, _overrides(args.set), seed_index=args.seed_index, record=args.plot is not None)
     if args.plot:
         plots.trajectory_figure(result, args.plot)
     if args.json:
@@ -45,6 +120,8 @@ def _cmd_check_hessian(args):
 
     if args.samples < 1:
         raise ConfigError(f"--samples {args.samples}: must be an integer >= 1")
+    if not (args.tolerance > 0 and math.isfinite(args.tolerance)):
+        raise ConfigError(f"--tolerance {args.tolerance:g}: must be a number > 0")
     prob = api.problem(args.config, {"simulation.dtype": "float64"})
     report = check_hessian(prob, args.samples, args.seed)
     report["tolerance"] = args.tolerance
@@ -69,11 +146,21 @@ def _cmd_sweep(args):
     from pathlib import Path
 
     from . import api
+    from .store import MANIFEST
 
     out = args.out or str(Path("results") / Path(args.config).stem)
     progress = "quiet" if args.quiet else "auto"
-    ds = api.sweep(args.config, _overrides(args.set), out=out, overwrite=args.overwrite, resume=args.resume,
-                   backend=args.backend, scheduler=args.scheduler, workers=args.workers, progress=progress, devices=args.devices)
+    before = _stamp(Path(out) / MANIFEST)
+
+    def hint():
+        # This run's manifest (a new version of the file) means chunks can be resumed.
+        if _stamp(Path(out) / MANIFEST) not in (None, before):
+            return f"finish the sweep with: {_sweep_command(args, out, resume=True)}"
+        return f"nothing of this run was written to {out}; start it again with: {_sweep_command(args, out, resume=False)}"
+
+    ds = _interruptible(lambda: api.sweep(
+        args.config, _overrides(args.set), out=out, overwrite=args.overwrite, resume=args.resume, backend=args.backend,
+        scheduler=args.scheduler, workers=args.workers, progress=progress, devices=args.devices), hint)
     if not args.quiet:
         n_bad = int((ds["nonfinite_steps"] > 0).sum())
         n_done = len(json.loads(ds.attrs["computed_chunks"]))
@@ -120,21 +207,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config key (repeatable)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="PATH", help="write the trajectory figure (.png or .pdf)")
+    s.add_argument("--seed-index", type=int, default=0, metavar="I",
+                   help="wind realization I >= 0 of the base seed (a sweep's seed axis; default 0)")
     s.set_defaults(func=_cmd_simulate)
 
     w = sub.add_parser("sweep", help="every [sweep] strategy over headings x seeds x frequencies; results and figures")
     w.add_argument("config", help="TOML config file with a [sweep] section")
     w.add_argument("--out", metavar="DIR", help="results directory (default results/CONFIG_STEM)")
     w.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config key (repeatable)")
-    w.add_argument("--overwrite", action="store_true", help="replace an existing results directory")
-    w.add_argument("--resume", action="store_true", help="finish an interrupted sweep in --out: compute only the missing chunks")
+    w.add_argument("--overwrite", action="store_true",
+                   help="replace the results uavwind wrote in --out (refused if it holds anything else)")
+    w.add_argument("--resume", action="store_true",
+                   help="finish the interrupted sweep in --out (which must hold one): compute only the missing chunks")
     w.add_argument("--backend", choices=("local", "dask"), default="local",
                    help="local: this process, every core (default); dask: Dask distributed")
     w.add_argument("--scheduler", metavar="ADDRESS",
                    help="with --backend dask: a running scheduler (default: start a LocalCluster, one worker per core)")
     w.add_argument("--workers", type=int, metavar="N", help="with --backend dask and no --scheduler: LocalCluster workers")
     w.add_argument("--quiet", action="store_true", help="print nothing")
-    w.add_argument("--devices", type=int, metavar="N", help="use at most N CPU devices (default: one per core)")
+    w.add_argument("--devices", type=int, metavar="N",
+                   help="use N CPU devices, at most one per core (default: one per core; with dask: per worker)")
     w.set_defaults(func=_cmd_sweep)
 
     pl = sub.add_parser("plot", help="redraw every figure of a results directory from disk")
@@ -167,6 +259,16 @@ def main(argv=None) -> int:
     except ChunkFailed as e:
         print(f"uavwind: error: {e}", file=sys.stderr)
         return 1
+    except Interrupted as e:
+        start = "\n" if sys.stderr.isatty() else ""  # below a progress bar's line, not on it
+        print(f"{start}uavwind: interrupted; {e}", file=sys.stderr, flush=True)
+        if e.running:  # a compile or a chunk in its thread: every committed chunk is on disk already
+            sys.stdout.flush()
+            os._exit(INTERRUPTED)
+        return INTERRUPTED
+    except KeyboardInterrupt:
+        print("uavwind: interrupted", file=sys.stderr, flush=True)
+        return INTERRUPTED
     except BrokenPipeError:  # output piped into `head`: not an error of ours
         sys.stderr.close()
         return 0

@@ -57,11 +57,18 @@ def _numbers(v, positive=False):
 
 def heading_grid(doc, example=""):
     def check(v):
-        allowed = "a non-empty list of numbers, or a table {start, stop, step} with step > 0 and stop > start"
+        allowed = ("a non-empty list of distinct numbers in [0, 360), or a table {start, stop, step} with "
+                   "step > 0, stop > start and every heading start + i step (below stop) in [0, 360)")
         if isinstance(v, dict):
-            ok = set(v) == {"start", "stop", "step"} and all(is_number(v[k]) for k in v)
-            return None if ok and v["step"] > 0 and v["stop"] > v["start"] else allowed
-        return None if _numbers(v) else allowed
+            ok = set(v) == {"start", "stop", "step"} and all(is_number(v[k]) and math.isfinite(v[k]) for k in v)
+            if not (ok and v["step"] > 0 and v["stop"] > v["start"]):
+                return allowed
+            last = v["start"] + (math.ceil((v["stop"] - v["start"]) / v["step"] - 1e-9) - 1) * v["step"]  # as axis_values
+            return None if 0 <= v["start"] and last < 360 else allowed
+        # Each heading counts once in the heading average: 360 is 0 again, a repeat twice.
+        if not _numbers(v) or not all(0 <= x < 360 for x in v) or len(_dedupe_sorted(v)) != len(v):
+            return allowed
+        return None
 
     return Key(check, doc, example, table=True)
 
@@ -201,6 +208,8 @@ CORE: dict[str, dict[str, Key]] = {
         "heading_deg": number("initial heading Psi_0 [deg], clockwise from north", example="0.0", dim="heading"),
         "initial_airspeed_offset_fts": number("initial airspeed minus V_ref [ft/s]", example="0.0"),
         "dtype": choice("floating-point precision", lambda: ["float64", "float32"], example='"float64"'),
+        "max_steps": integer("largest number of RK4 steps per flight (duration_s / dt_s) accepted: a guard against "
+                             "absurd work; raise it to fly longer", 1, example="10000000", default=10_000_000),
     },
     "wind": {
         "model": choice("wind field model; its settings are in [wind.MODEL]", _wind_models, example='"sinusoidal"'),
@@ -212,7 +221,7 @@ CORE: dict[str, dict[str, Key]] = {
     },
     "sweep": {
         "strategies": strategy_list("strategies to evaluate; must include 'reference'", example='["reference", "airspeed", "airspeed+heading"]'),
-        "headings_deg": heading_grid("initial headings [deg]: a list, or {start, stop, step} with stop excluded", example="{start = 0, stop = 360, step = 5}"),
+        "headings_deg": heading_grid("initial headings [deg], distinct, in [0, 360): a list, or {start, stop, step} with stop excluded", example="{start = 0, stop = 360, step = 5}"),
         "seeds": integer("number of wind realizations (seed indices 0 .. seeds-1 of the base seed)", 1, example="8"),
         "axes": axes_table(
             'grid axes: {"section.key" = values}, values a list, {min, max, count, include} (log-spaced) or {start, stop, step}',
@@ -288,6 +297,11 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
         problems.append(("guidance", "update_s", g["update_s"], f"a whole multiple of simulation.dt_s = {s['dt_s']}"))
     elif not multiple(s["duration_s"], g["update_s"]):
         problems.append(("simulation", "duration_s", s["duration_s"], f"a whole multiple of guidance.update_s = {g['update_s']}"))
+    elif s["duration_s"] / s["dt_s"] > s["max_steps"] * (1 + 1e-9):
+        problems.append(("simulation", "duration_s", s["duration_s"],
+                         f"at most max_steps x dt_s = {s['max_steps'] * s['dt_s']:g} s: it is {s['duration_s'] / s['dt_s']:.3g} "
+                         f"steps of dt_s = {s['dt_s']:g} s per flight, above [simulation] max_steps = {s['max_steps']}; "
+                         "raise max_steps (--set simulation.max_steps=N) if you mean it"))
     from .guidance import STRATEGIES
 
     for name in dict.fromkeys([g["strategy"], *data["sweep"]["strategies"]]):

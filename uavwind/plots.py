@@ -208,11 +208,12 @@ def _save(fig, path_stem):
 
 def sweep_figures(directory):
     """Every figure of a results directory, from disk only: benefit vs frequency, benefit vs
-    heading, and the sample trajectory.  Returns the written paths."""
+    heading, and the sample trajectory.  Returns the written paths, which the directory's
+    manifest lists (``store.record_outputs``: ``--overwrite`` may replace them)."""
     import json
 
     from .results import TRAJECTORY_NPZ
-    from .store import open_sweep
+    from .store import open_sweep, record_outputs
 
     directory = Path(directory)
     ds = open_sweep(directory)
@@ -231,4 +232,5 @@ def sweep_figures(directory):
         title = f"{meta['strategy']} in {meta['wind']} wind, {point}, seed {meta['seed']}"
         for ext in ("png", "pdf"):
             paths.append(_trajectory_figure(tr, title, figs / f"trajectory.{ext}"))
+    record_outputs(directory, paths)
     return paths

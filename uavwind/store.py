@@ -6,7 +6,12 @@ chunks) and ``manifest.json``, the store's commit log:
 * ``config_hash``: SHA-256 of the resolved config (canonical JSON), and the config itself;
 * ``code_hash``, ``versions`` and ``runtime`` (``uavwind.setup()``'s settings in force): a
   resume under others is refused;
-* ``chunks``: for every finished work chunk, the SHA-256 of each zarr chunk file it wrote.
+* ``chunks``: for every finished work chunk, the SHA-256 of each zarr chunk file it wrote;
+* ``outputs``: the figures written beside the dataset (``record_outputs``).
+
+``--overwrite`` deletes only what uavwind wrote: the dataset, the manifest, ``summary.csv``,
+``trajectory.npz`` and the files ``outputs`` lists (``contents``).  Anything else in the
+directory, or a non-empty directory without a manifest, makes it refuse, naming the files.
 
 ``code_hash`` (every module of the package and the XLA flags that can change numbers) and
 the package versions are recorded too: a resume across a change of either is refused.
@@ -36,7 +41,7 @@ from pathlib import Path
 from . import runtime
 from .config import ConfigError
 from .dataset import chunk_region, sweep_template
-from .results import SWEEP_STORE, versions
+from .results import SUMMARY_CSV, SWEEP_STORE, TRAJECTORY_NPZ, versions
 from .variables import VARIABLES
 
 MANIFEST = "manifest.json"
@@ -48,9 +53,22 @@ class OutputError(ConfigError):
     a resume against another config): exit status 2."""
 
 
+def _canonical(value):
+    """``value`` with every integer written as a float: ``duration_s = 40`` and ``40.0`` are
+    one value (validation keeps integers where integers are required, so nothing merges
+    that differs)."""
+    if isinstance(value, dict):
+        return {k: _canonical(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_canonical(v) for v in value]
+    if isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
 def config_hash(config_dict: dict) -> str:
-    """SHA-256 of the canonical JSON of a resolved config."""
-    return hashlib.sha256(json.dumps(config_dict, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    """SHA-256 of the canonical JSON of a resolved config (values, not their spelling)."""
+    return hashlib.sha256(json.dumps(_canonical(config_dict), sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
 # The package, every module of which goes into the code hash: a resume across a change to
@@ -69,20 +87,118 @@ def code_hash() -> str:
     return h.hexdigest()
 
 
-def differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ between two nested dicts (either side missing counts)."""
+def differences(a: dict, b: dict, prefix: str = "") -> list[tuple[str, object, object]]:
+    """``(dotted key, value in a, value in b)`` of every leaf that differs between two nested
+    dicts (``MISSING`` where a side lacks it).  Values compare as numbers: 40 == 40.0."""
     out = []
     for k in sorted(set(a) | set(b)):
         name = f"{prefix}{k}"
-        va, vb = a.get(k, _MISSING), b.get(k, _MISSING)
+        va, vb = a.get(k, MISSING), b.get(k, MISSING)
         if isinstance(va, dict) and isinstance(vb, dict):
-            out += differing_keys(va, vb, name + ".")
+            out += differences(va, vb, name + ".")
         elif va != vb:
-            out.append(name)
+            out.append((name, va, vb))
     return out
 
 
-_MISSING = object()
+def differing_keys(a: dict, b: dict) -> list[str]:
+    """Dotted keys whose values differ between two nested dicts (either side missing counts)."""
+    return [name for name, _, _ in differences(a, b)]
+
+
+MISSING = object()
+
+
+def config_differences(then: dict, now: dict) -> list[str]:
+    """One phrase per key whose resolved value differs: "sweep.seeds: 2 in the directory, 3
+    now" (``then`` is the manifest's config, ``now`` this call's; "missing" where a side
+    lacks the key)."""
+    def show(v):
+        return "missing" if v is MISSING else json.dumps(v)
+
+    return [f"{k}: {show(va)} in the directory, {show(vb)} now" for k, va, vb in differences(then, now)]
+
+
+# What uavwind writes into a results directory under fixed names (besides the figures,
+# which the manifest lists in ``outputs``): the dataset, the manifest and its temporary
+# file, the benefit table and the sample flight.
+OWN_NAMES = (SWEEP_STORE, MANIFEST, f".{MANIFEST}.tmp", SUMMARY_CSV, TRAJECTORY_NPZ)
+
+
+def _outputs(path: Path) -> set[str]:
+    """The relative paths the manifest of ``path`` lists in ``outputs`` (none if it has no
+    readable manifest: then only ``OWN_NAMES`` count as uavwind's)."""
+    try:
+        outputs = json.loads((path / MANIFEST).read_text()).get("outputs", [])
+    except (OSError, ValueError, AttributeError):
+        return set()
+    return {o for o in outputs if isinstance(o, str)} if isinstance(outputs, list) else set()
+
+
+def contents(path: Path) -> tuple[list[Path], list[str]]:
+    """What uavwind wrote in the results directory ``path``, and everything else.
+
+    Returns:
+        ``(owned, foreign)``: the entries to delete on overwrite (``OWN_NAMES`` and the
+        manifest's ``outputs``, a directory whole when all it holds is uavwind's), and the
+        relative paths of every other file or directory ("notes.txt", "figures/mine/").
+    """
+    outputs = _outputs(path)
+
+    def walk(directory: Path, prefix: str):
+        owned, foreign = [], []
+        for child in sorted(directory.iterdir()):
+            rel = prefix + child.name
+            is_dir = child.is_dir() and not child.is_symlink()
+            if (not prefix and child.name in OWN_NAMES) or rel in outputs:
+                owned.append(child)
+            elif is_dir and any(o.startswith(rel + "/") for o in outputs):
+                sub_owned, sub_foreign = walk(child, rel + "/")
+                if sub_foreign:
+                    owned, foreign = owned + sub_owned, foreign + sub_foreign
+                else:
+                    owned.append(child)  # e.g. figures/, holding only uavwind's figures
+            else:
+                foreign.append(rel + ("/" if is_dir else ""))
+        return owned, foreign
+
+    try:
+        return walk(path, "")
+    except OSError as e:
+        raise OutputError(f"{path}: cannot list the directory ({e.strerror or e})") from None
+
+
+def _refuse_foreign(path: Path, foreign: list[str]) -> None:
+    if foreign:
+        shown = ", ".join(foreign[:10]) + (f" and {len(foreign) - 10} more" if len(foreign) > 10 else "")
+        raise OutputError(
+            f"{path}: holds files uavwind did not write ({shown}); --overwrite replaces only its own results. "
+            "Move them elsewhere or choose another --out"
+        )
+
+
+def _remove(entries: list[Path]) -> None:
+    """Delete ``entries``; the manifest last, so an interrupted deletion leaves a directory
+    that still says it is uavwind's."""
+    for entry in sorted(entries, key=lambda e: e.name == MANIFEST):
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        elif entry.name != MANIFEST:
+            entry.unlink(missing_ok=True)
+
+
+def record_outputs(directory, paths) -> None:
+    """Add ``paths`` (files written into the results directory ``directory``, e.g. the
+    figures) to its manifest's ``outputs``, so that ``--overwrite`` may replace them.
+    Nothing is recorded in a directory without a readable manifest."""
+    path = Path(directory)
+    try:
+        manifest = _read_manifest(path)
+    except OutputError:
+        return
+    rel = {Path(p).resolve().relative_to(path.resolve()).as_posix() for p in paths}
+    manifest["outputs"] = sorted(set(manifest.get("outputs", [])) | rel)
+    _write_json_atomic(path / MANIFEST, manifest)
 
 
 def _sha256(path: Path, fsync: bool = False) -> str:
@@ -209,37 +325,44 @@ def prepare(out, plan, *, overwrite: bool = False, resume: bool = False) -> Path
     """Check that ``out`` can take this plan's results, before anything is simulated.
 
     Raises ``OutputError`` for an existing directory without ``overwrite``/``resume``, a
-    directory that is not a uavwind results directory, an unwritable one, or (``resume``)
-    a manifest of another config, naming the differing keys.
+    non-empty directory without a manifest, ``overwrite`` of a directory holding files
+    uavwind did not write (naming them), ``resume`` of a directory that holds no sweep, an
+    unwritable one, or (``resume``) a manifest of another config, naming each differing key
+    with both values.
     """
     path = Path(out)
     if overwrite and resume:
         raise OutputError("--overwrite and --resume: choose one (overwrite discards the finished chunks)")
+    if resume and not path.exists():
+        raise OutputError(f"{path}: --resume, but there is no such directory; check the path, or drop --resume to start a sweep")
     if path.exists():
         if not path.is_dir():
             raise OutputError(f"{path}: exists and is not a directory")
-        is_results = (path / SWEEP_STORE).exists() or (path / MANIFEST).exists()
+        has_manifest = (path / MANIFEST).exists()
         try:
             empty = not any(path.iterdir())
         except OSError as e:
             raise OutputError(f"{path}: cannot list the directory ({e.strerror or e})") from None
-        if not empty and not is_results:
-            raise OutputError(f"{path}: exists, is not empty and is not a uavwind results directory; refusing to write into it")
-        if is_results and not (overwrite or resume):
-            raise OutputError(f"{path}: output directory exists; pass --overwrite to replace it or --resume to finish it")
-        if resume and is_results and not (path / MANIFEST).exists():
+        if resume and not has_manifest:
+            what = ("there is no manifest.json, so no chunk can be verified (written before uavwind had manifests)"
+                    if (path / SWEEP_STORE).exists() else "it holds no sweep (no manifest.json)")
+            raise OutputError(f"{path}: --resume, but {what}; choose another --out, or empty it and drop --resume")
+        if not empty and not has_manifest:
             raise OutputError(
-                f"{path}: --resume, but there is no {MANIFEST}, so no chunk can be verified "
-                "(written before uavwind had manifests, or interrupted before its first commit); "
-                "pass --overwrite to start again"
+                f"{path}: exists, is not empty and is not a uavwind results directory (no manifest.json); "
+                "refusing to write into it: choose another --out"
             )
-        if resume and (path / MANIFEST).exists():
+        if has_manifest and not (overwrite or resume):
+            raise OutputError(f"{path}: output directory exists; pass --overwrite to replace it or --resume to finish it")
+        if overwrite:
+            _refuse_foreign(path, contents(path)[1])
+        if resume:
             manifest = _read_manifest(path)
             mine = plan.config.to_dict()
-            if manifest.get("config_hash") != config_hash(mine):
-                keys = differing_keys(manifest.get("config", {}), mine)
+            changed = config_differences(manifest.get("config", {}), mine)  # values, not their spelling
+            if changed:
                 raise OutputError(
-                    f"{path}: --resume with a different config; differing keys: {', '.join(keys) or '(format)'}. "
+                    f"{path}: --resume with a different config ({'; '.join(changed)}). "
                     "Resume with the original config, or pass --overwrite to start again"
                 )
             then, now = manifest.get("versions", {}), versions()
@@ -298,13 +421,16 @@ def _read_manifest(path: Path) -> dict:
 def open_store(path: Path, plan, template, *, resume: bool) -> Store:
     """Create the results directory (or reopen it with ``resume``) for ``plan``.
 
-    A fresh directory gets the empty dataset (``template``: its metadata and fill values)
-    and an empty manifest.  A resumed one keeps the chunks whose files still hash as the
-    manifest says; the others are dropped from the manifest, to be recomputed.
+    A fresh directory gets an empty manifest and then the empty dataset (``template``: its
+    metadata and fill values); what uavwind wrote there before is deleted first, after
+    checking that nothing else is there (``contents``).  A resumed one keeps the chunks
+    whose files still hash as the manifest says; the others are dropped from the manifest,
+    to be recomputed.  A resume of a directory without a finished chunk starts it afresh
+    (an interruption before the first commit may have left the dataset half-written).
     """
     store = Store(path, plan)
-    if resume and (path / MANIFEST).exists() and store.zarr_path.exists():
-        manifest = _read_manifest(path)
+    manifest = _read_manifest(path) if resume and (path / MANIFEST).exists() else None
+    if manifest is not None and manifest["chunks"] and store.zarr_path.exists():
         valid = {}
         for chunk in plan.chunks:
             files = manifest["chunks"].get(str(chunk.index))
@@ -329,19 +455,22 @@ def open_store(path: Path, plan, template, *, resume: bool) -> Store:
         except OSError as e:
             raise OutputError(f"{path}: cannot update {MANIFEST} ({e.strerror or e})") from None
         return store
+    # Checked again under the sweep's lock, and all of it before anything is deleted.
+    owned, foreign = contents(path)
+    if not resume:
+        _refuse_foreign(path, foreign)
     try:
         # Empty the directory, not replace it: the sweep's lock (``exclusive``) is on it.
-        path.mkdir(parents=True, exist_ok=True)
-        for child in path.iterdir():
-            shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
-        template.to_zarr(store.zarr_path, mode="w", encoding=chunk_encoding(plan, template),
-                         consolidated=False, zarr_format=2, write_empty_chunks=True)
+        # The new manifest replaces the old one (never a moment without one), then the dataset.
+        _remove(owned)
         cfg = plan.config.to_dict()
         store._manifest = {"format": FORMAT, "config_hash": config_hash(cfg), "config": cfg,
                            "code_hash": code_hash(), "runtime": runtime.setup().to_dict(), "versions": versions(),
                            "layout": [{d: list(sl) for d, sl in c.slices.items()} for c in plan.chunks],
                            "chunks": {}}
         _write_json_atomic(path / MANIFEST, store._manifest)
+        template.to_zarr(store.zarr_path, mode="w", encoding=chunk_encoding(plan, template),
+                         consolidated=False, zarr_format=2, write_empty_chunks=True)
     except OSError as e:
         raise OutputError(f"{path}: cannot create the results directory ({e.strerror or e})") from None
     return store
