@@ -135,6 +135,37 @@ def test_shear_favours_135_over_45(p0):
     assert (high - p0) == pytest.approx(p0 - low, rel=1e-3)
 
 
+# ---------------------------------------------------------------- the paper's level-flight model
+
+LEVEL = {"simulation.flight": "level"}
+
+
+def test_level_flight_shear_power(rho_bar):
+    """NOTES 6 holds in the level-flight model too: the exact steady state in W_x = a y."""
+    r = simulate_cached("shear.toml", {**LEVEL, "simulation.heading_deg": 135.0})
+    assert _no_limits(r)
+    a = 4.784e-3 * T_SCALE_S
+    assert r.mean_power == pytest.approx(_shear_steady_power(rho_bar, a, math.radians(135.0)), rel=1e-9)
+
+
+def test_level_flight_holds_altitude_while_limits_act(rho_bar):
+    """With every limit acting (where the 3-D model climbs and sinks), the level model keeps
+    gamma = 0 and h = 0 exactly, and the energy balance closes without a climb term."""
+    prob, summary, rec = run_cached(bang_strategy, "nowind.toml", {**LEVEL, "simulation.duration_s": 100.0}, record=True)
+    assert prob.components.flight == "level"
+    assert np.all(np.asarray(summary.health.bound_steps) > 0)
+    assert np.all(np.asarray(rec.flight.flight_path) == 0.0)
+    assert np.all(np.asarray(rec.flight.position[:, 2]) == 0.0) and float(summary.final.position[2]) == 0.0
+    w = summary.work
+    assert float(w.climb) == 0.0
+    v_f = float(summary.final.airspeed)
+    rhs = float(w.drag) + float(w.wind) + 0.5 * (v_f**2 - closed_form_v_ref(rho_bar) ** 2)
+    assert (float(w.power) - rhs) / float(w.power) == pytest.approx(0.0, abs=1e-8)
+    # the same commands in the 3-D model do change the altitude (so the check above means something)
+    _, summary_3d = run_cached(bang_strategy, "nowind.toml", {"simulation.duration_s": 100.0})
+    assert abs(float(summary_3d.final.position[2])) > 1e-3
+
+
 # ---------------------------------------------------------------- energy balance
 
 

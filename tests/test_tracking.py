@@ -136,6 +136,44 @@ def test_unlimited_elapsed_gives_bounded_law():
     assert float(applied.lift_coefficient) == pytest.approx(1 / (2.7805 * 0.5581**2 * math.cos(math.radians(30))), rel=1e-14)
 
 
+def test_level_flight_lift_coefficient_is_eq_cl_control_literally():
+    """flight = "level": C_L = sqrt(lateral^2 + vertical^2) / (rho V^2) (Eq. CL_control), also
+    where the bank saturates; the 3-D law instead holds the vertical channel at the clipped bank."""
+    rho, v, k = 2.7805, 0.5581, 2.0
+    a = loose_aircraft()._replace(bank_max=jnp.asarray(math.radians(30)))
+    state = FlightState(jnp.zeros(3), jnp.asarray(v), jnp.asarray(0.0), jnp.asarray(0.0))
+    cmd = Command(jnp.asarray(v), jnp.asarray(math.radians(90)), jnp.asarray(0.0))
+    zero = Controls(jnp.asarray(0.0), jnp.asarray(0.0), jnp.asarray(0.0))
+    rates = wind_rates(state, wind.get("none").sample(wind.LinearWind(jnp.zeros(3), jnp.zeros((3, 3)), jnp.zeros(3)), state.position, 0.0))
+    gains = TrackingGains(*(jnp.asarray(k),) * 3)
+    lateral, vertical = v * k * math.pi / 2, 1.0  # the numerator and denominator of tan(mu)
+    level, flags = controls(state, cmd, rates, a, gains, zero, jnp.inf, level=True)
+    full, _ = controls(state, cmd, rates, a, gains, zero, jnp.inf)
+    assert bool(flags.bound[2])  # the bank saturated at 30 deg
+    assert float(level.bank) == float(full.bank) == pytest.approx(math.radians(30), rel=1e-15)
+    assert float(level.lift_coefficient) == pytest.approx(math.hypot(lateral, vertical) / (rho * v**2), rel=1e-14)
+    assert float(full.lift_coefficient) == pytest.approx(1 / (rho * v**2 * math.cos(math.radians(30))), rel=1e-14)
+
+
+def test_level_flight_laws_agree_with_3d_while_unsaturated():
+    """Without active limits the literal C_L equals the 3-D law's, and gamma' = 0 in level flight."""
+    rng = np.random.default_rng(8)
+    a = loose_aircraft()
+    anchor = Controls(*(jnp.zeros(()) for _ in range(3)))
+    for _ in range(16):
+        state, command, gains = _random_case(rng, jnp.float64)
+        state = state._replace(flight_path=jnp.asarray(0.0))
+        w = wind.get("linear").sample(random_linear_wind(rng, scale=0.2), state.position, jnp.asarray(0.0))
+        rates = wind_rates(state, w)
+        full, _ = controls(state, command, rates, a, gains, anchor, jnp.inf)
+        level, _ = controls(state, command, rates, a, gains, anchor, jnp.inf, level=True)
+        for x, y in zip(level, full):
+            assert float(x) == pytest.approx(float(y), rel=1e-12, abs=1e-14)
+        d3, dl = derivatives(state, full, w, rates, a), derivatives(state, level, w, rates, a, level=True)
+        assert float(dl.flight_path) == 0.0 and abs(float(d3.flight_path)) > 1e-6
+        np.testing.assert_allclose(np.stack([dl.airspeed, dl.heading]), np.stack([d3.airspeed, d3.heading]), rtol=1e-12)
+
+
 # ---------------------------------------------------------------- wrap_angle
 
 

@@ -163,6 +163,12 @@ def _sensors():
     return _component_registries()["sensors"].names()
 
 
+def _flight_models():
+    from .dynamics import FLIGHT_MODELS
+
+    return list(FLIGHT_MODELS)
+
+
 # The sections every config has.  Components add theirs (``schema``): a wind model its
 # [wind.NAME] table, a sensor model its [sensors.NAME] table, a strategy its [guidance] options.
 CORE: dict[str, dict[str, Key]] = {
@@ -201,6 +207,9 @@ CORE: dict[str, dict[str, Key]] = {
         "heading_deg": number("initial heading Psi_0 [deg], clockwise from north", example="0.0", dim="heading"),
         "initial_airspeed_offset_fts": number("initial airspeed minus V_ref [ft/s]", example="0.0"),
         "dtype": choice("floating-point precision", lambda: ["float64", "float32"], example='"float64"'),
+        "flight": choice('flight model: "3d" (the full point mass) or "level" (the paper\'s level-flight model: '
+                         "gamma held at 0, C_L from Eq. CL_control)", _flight_models,
+                         example='"3d"', default="3d"),
     },
     "wind": {
         "model": choice("wind field model; its settings are in [wind.MODEL]", _wind_models, example='"sinusoidal"'),

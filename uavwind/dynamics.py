@@ -3,7 +3,15 @@
 Eqs. VdotNormalized..HdotNormalized of the paper with the wind-rate projections
 WvdotNormalized..WgammadotNormalized.  The wind rate W' is the total derivative of the
 wind along the inertial path, W' = (dW/dr) r' + dW/dt (paper, 'Expression for projected
-wind rate').  Level flight is gamma = 0 of the same equations, not a separate copy.
+wind rate').
+
+Two flight models (``[simulation] flight``), one set of equations:
+
+* ``"3d"``: the full point mass; gamma follows Eq. GammadotNormalized, so when the lift the
+  tracking law asks for is not available (C_L at its bound near V_min) the aircraft descends.
+* ``"level"``: the paper's own 2-D model of its level-flight section: gamma is held at 0
+  (gamma' = 0), so the vertical force balance is assumed rather than flown; C_L then only
+  sets the drag and the turn rate (``tracking.controls`` takes Eq. CL_control literally).
 """
 
 from __future__ import annotations
@@ -84,15 +92,23 @@ def wind_rates(state: FlightState, wind: WindSample) -> WindRates:
     return project_wind_rate(wind_rate(wind, ground_velocity(state, wind)), state.heading, state.flight_path)
 
 
-def derivatives(state: FlightState, controls: Controls, wind: WindSample, rates: WindRates, aircraft: Aircraft):
-    """Time derivative of ``state`` (Eqs. VdotNormalized..HdotNormalized)."""
+FLIGHT_MODELS = ("3d", "level")
+
+
+def derivatives(
+    state: FlightState, controls: Controls, wind: WindSample, rates: WindRates, aircraft: Aircraft, level: bool = False
+):
+    """Time derivative of ``state`` (Eqs. VdotNormalized..HdotNormalized).
+
+    ``level`` (static): the paper's level-flight model, gamma' = 0 (module docstring).
+    """
     v, g = state.airspeed, state.flight_path
     lift = aircraft.rho_bar * v * controls.lift_coefficient  # rho_bar V C_L = (L/mg)/V
     sg, cg = sincos(g)
     sb, cb = sincos(controls.bank)
     v_dot = controls.power / v - drag(aircraft, v, controls.lift_coefficient) - sg - rates.along
     psi_dot = lift * sb / cg - rates.heading / (v * cg)
-    gamma_dot = lift * cb - cg / v + rates.flight_path / v
+    gamma_dot = jnp.zeros_like(g) if level else lift * cb - cg / v + rates.flight_path / v
     return FlightState(ground_velocity(state, wind), v_dot, psi_dot, gamma_dot)
 
 

@@ -71,11 +71,13 @@ class Components(NamedTuple):
         wind_model: the field model (``wind.WindModel``).
         strategy: the configured guidance strategy (``guidance.Strategy``).
         sensors: the sensor model (``sensors.SensorModel``).
+        flight: the flight model, ``"3d"`` or ``"level"`` (``dynamics``; ``[simulation] flight``).
     """
 
     wind_model: WindModel
     strategy: Strategy
     sensors: SensorModel
+    flight: str = "3d"
 
 
 class Work(NamedTuple):
@@ -165,11 +167,12 @@ def _context(model: Model) -> GuidanceContext:
     return GuidanceContext(model.aircraft, model.guidance, reference_command(model))
 
 
-def _vector_field(model: Model, wind_model: WindModel, command: Command, y, t, anchor: Controls, elapsed):
+def _vector_field(model: Model, components: Components, command: Command, y, t, anchor: Controls, elapsed):
     flight, _ = y
-    wind = wind_model.sample(model.wind, flight.position, t)
+    level = components.flight == "level"
+    wind = components.wind_model.sample(model.wind, flight.position, t)
     rates = wind_rates(flight, wind)
-    applied, flags = tracking.controls(flight, command, rates, model.aircraft, model.gains, anchor, elapsed)
+    applied, flags = tracking.controls(flight, command, rates, model.aircraft, model.gains, anchor, elapsed, level)
     v = flight.airspeed
     work_rate = Work(
         applied.power,
@@ -177,7 +180,7 @@ def _vector_field(model: Model, wind_model: WindModel, command: Command, y, t, a
         v * rates.along,
         v * sincos(flight.flight_path)[0],
     )
-    return (derivatives(flight, applied, wind, rates, model.aircraft), work_rate), (applied, flags, wind)
+    return (derivatives(flight, applied, wind, rates, model.aircraft, level), work_rate), (applied, flags, wind)
 
 
 def init(model: Model, strategy: Strategy) -> SimState:
@@ -213,7 +216,7 @@ def _no_wind(position):
     return WindSample(z, jnp.zeros((3, 3), position.dtype), z)
 
 
-def step(state: SimState, model: Model, wind_model: WindModel, dt: float):
+def step(state: SimState, model: Model, components: Components, dt: float):
     """Advance one RK4 step of the closed loop.  Returns ``(state, Record)``."""
     t = state.step * dt
     y = (state.flight, state.work)
@@ -223,7 +226,7 @@ def step(state: SimState, model: Model, wind_model: WindModel, dt: float):
         # step); later stages are rate-limited from those.
         anchor = jax.tree_util.tree_map(lambda prev, now: jnp.where(stage == 0, prev, now), state.actuators, first[0])
         elapsed = jnp.where(stage == 0, dt, t_ - t)
-        return _vector_field(model, wind_model, state.command, y_, t_, anchor, elapsed)
+        return _vector_field(model, components, state.command, y_, t_, anchor, elapsed)
 
     template = (state.actuators, _no_flags(), _no_wind(state.flight.position))
     (flight, work), (applied, flags, wind) = rk4_step(field, y, t, dt, template)
@@ -283,7 +286,7 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
     # and the first interval's update (at the same time, with the same measurement) counts.
     first = guide(state, model, components, dt, sensor_key)
     _, (actuators, _, _) = _vector_field(
-        model, wind_model, first.command, (first.flight, first.work), 0.0, first.actuators, jnp.inf
+        model, components, first.command, (first.flight, first.work), 0.0, first.actuators, jnp.inf
     )
     state = first._replace(actuators=actuators, health=state.health, strategy_state=state.strategy_state)
 
@@ -291,7 +294,7 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
         carry = guide(carry, model, components, dt, sensor_key)
 
         def inner(c, __):
-            c, rec = step(c, model, wind_model, dt)
+            c, rec = step(c, model, components, dt)
             return c, (rec if record else None)
 
         return jax.lax.scan(inner, carry, None, length=schedule.steps_per_update)

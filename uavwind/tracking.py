@@ -15,6 +15,11 @@ Departures from the paper, both reducing to it while no limit is active:
   Unsaturated this equals Eq. CL_control.
 * The power law uses the applied (bounded, rate-limited) C_L, so the airspeed channel
   cancels the drag that is really there.
+
+In the paper's level-flight model (``level``, gamma held at 0: ``dynamics``) C_L is Eq.
+CL_control taken literally, sqrt(lateral^2 + vertical^2) / (rho_bar V^2), the total lift
+the two laws ask for, then bounded and rate-limited like the 3-D one.  Unsaturated both
+give the same C_L; they differ where the bank angle saturates.
 """
 
 from __future__ import annotations
@@ -74,6 +79,7 @@ def controls(
     gains: TrackingGains,
     anchor: Controls,
     elapsed,
+    level: bool = False,
 ):
     """The applied controls and which limits were active.
 
@@ -84,6 +90,7 @@ def controls(
         anchor: the controls applied at the anchor time.
         elapsed: normalized time since the anchor; each control may differ from the
             anchor by at most its rate limit times ``elapsed``.
+        level: (static) the paper's level-flight model: C_L from Eq. CL_control literally.
 
     Returns:
         ``(Controls, LimitFlags)``.
@@ -96,7 +103,10 @@ def controls(
     bank, bank_bound, bank_rate = _limit(
         arctan2(lateral, vertical), anchor.bank, elapsed, -aircraft.bank_max, aircraft.bank_max, aircraft.bank_rate
     )
-    cl_desired = vertical / (aircraft.rho_bar * v**2 * sincos(bank)[1])
+    if level:
+        cl_desired = jnp.sqrt(lateral**2 + vertical**2) / (aircraft.rho_bar * v**2)  # Eq. CL_control
+    else:
+        cl_desired = vertical / (aircraft.rho_bar * v**2 * sincos(bank)[1])
     cl, cl_bound, cl_rate = _limit(cl_desired, anchor.lift_coefficient, elapsed, aircraft.cl_min, aircraft.cl_max, aircraft.cl_rate)
     power_desired = v * (-gains.k_v * (v - command.airspeed) + drag(aircraft, v, cl) + sg + rates.along)
     power, p_bound, p_rate = _limit(
