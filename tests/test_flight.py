@@ -166,6 +166,49 @@ def test_level_flight_holds_altitude_while_limits_act(rho_bar):
     assert abs(float(summary_3d.final.position[2])) > 1e-3
 
 
+# ---------------------------------------------------------------- the flight envelope
+
+
+def test_envelope_counters_count_the_recorded_steps():
+    """Each envelope counter equals the count recomputed from the recorded trajectory (state
+    and applied controls at each step's start), with limits tight enough that all three act."""
+    tight = {"simulation.duration_s": 100.0, "aircraft.load_factor_max": 1.02, "simulation.envelope_altitude_ft": 2.0,
+             "aircraft.v_max_fts": 134.5}
+    prob, summary, rec = run_cached(bang_strategy, "nowind.toml", tight, record=True)
+    rho_bar = float(prob.model.aircraft.rho_bar)
+    v = np.asarray(rec.flight.airspeed)
+    h_ft = np.asarray(rec.flight.position[:, 2]) * V_N_FTS**2 / G_FTS2
+    n = rho_bar * v**2 * np.abs(np.asarray(rec.controls.lift_coefficient))
+    health = summary.health
+    expected = {"load_factor_steps": int((n > 1.02).sum()), "altitude_band_steps": int((np.abs(h_ft) > 2.0).sum()),
+                "above_vmax_steps": int((v > 1.0).sum())}
+    assert expected["load_factor_steps"] > 0 and expected["altitude_band_steps"] > 0
+    for name, count in expected.items():
+        assert int(getattr(health, name)) == count, name
+    assert bool(health.outside_envelope) == any(expected.values())
+
+
+def test_trim_flight_is_inside_the_envelope():
+    r = simulate_cached("nowind.toml", SHORT)
+    h = r.health
+    assert not h["outside_envelope"]
+    assert h["above_vmax_fraction"] == h["altitude_band_fraction"] == h["load_factor_fraction"] == 0.0
+    assert "WARNING" not in r.summary()
+
+
+def test_absurd_gradient_is_flagged_not_reported_as_a_saving():
+    """A 50 1/s linear gradient drives the aircraft far beyond V_max and the altitude band:
+    the summary says so instead of presenting the power as a saving."""
+    gradient = [[0.0, 50.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    r = simulate_cached("shear.toml", {"simulation.duration_s": 40.0, "wind.linear.gradient_per_s": gradient})
+    h = r.health
+    assert h["outside_envelope"]
+    assert h["above_vmax_fraction"] > 0 or h["altitude_band_fraction"] > 0
+    text = r.summary()
+    assert "WARNING: outside the flight envelope" in text
+    assert ("above V_max" in text) == (h["above_vmax_fraction"] > 0)
+
+
 # ---------------------------------------------------------------- energy balance
 
 

@@ -72,6 +72,11 @@ def _result(prob: Problem, summary, records) -> SimulationResult:
         "nonfinite_steps": int(h.nonfinite_steps),
         "steps": steps,
         "below_vmin_fraction": float(h.below_vmin_steps) / steps,
+        # The envelope (flight.Envelope): time outside it, and whether there was any.
+        "above_vmax_fraction": float(h.above_vmax_steps) / steps,
+        "altitude_band_fraction": float(h.altitude_band_steps) / steps,
+        "load_factor_fraction": float(h.load_factor_steps) / steps,
+        "outside_envelope": bool(h.outside_envelope),
         "bound_fraction": {n: float(c) / steps for n, c in zip(CONTROL_NAMES, h.bound_steps)},
         "rate_fraction": {n: float(c) / steps for n, c in zip(CONTROL_NAMES, h.rate_steps)},
         "guidance_updates": prob.schedule.updates,

@@ -75,12 +75,16 @@ def _cmd_sweep(args):
     ds = api.sweep(args.config, _overrides(args.set), out=out, overwrite=args.overwrite, resume=args.resume,
                    backend=args.backend, scheduler=args.scheduler, workers=args.workers, progress=progress, devices=args.devices)
     if not args.quiet:
+        from .metrics import outside_envelope
+
         n_bad = int((ds["nonfinite_steps"] > 0).sum())
+        n_out = int(outside_envelope(ds).sum())
         n_done = len(json.loads(ds.attrs["computed_chunks"]))
         where = f"on {ds.attrs['devices']} devices" if args.backend == "local" else "on Dask"
         print(
             f"{ds['mean_power'].size} trajectories ({n_done} of {ds.attrs['chunks']} chunks computed by this run),"
-            f" {ds.attrs['wall_time_s']:.1f} s wall time in all runs {where} ({n_bad} non-finite, excluded by the paired rule);"
+            f" {ds.attrs['wall_time_s']:.1f} s wall time in all runs {where} ({n_bad} non-finite, excluded by the paired rule;"
+            f" {n_out} outside the flight envelope, counted per point in summary.csv);"
             f" results in {out}/ (results.zarr, summary.csv, figures/)"
         )
     return 0

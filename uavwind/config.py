@@ -186,6 +186,8 @@ CORE: dict[str, dict[str, Key]] = {
         "power_rate_frac_per_s": number("power rate limit, fraction of power_max per second", 0, lo_open=True, example="1.0"),
         "cl_rate_per_s": number("lift-coefficient rate limit [1/s]", 0, lo_open=True, example="0.3"),
         "bank_rate_deg_per_s": number("bank-angle rate limit [deg/s]", 0, lo_open=True, example="10.0"),
+        "load_factor_max": number("envelope: limit load factor L/(m g); steps above it are counted in the health, "
+                                  "not prevented (default 3.8, the FAR 23 normal category)", 1, example="3.8", default=3.8),
     },
     "atmosphere": {
         "altitude_ft": number("flight altitude for the ISA density (troposphere) [ft]", 0, 36089, example="15000.0"),
@@ -206,6 +208,9 @@ CORE: dict[str, dict[str, Key]] = {
         "dt_s": number("RK4 step [s]", 0, lo_open=True, example="0.02"),
         "heading_deg": number("initial heading Psi_0 [deg], clockwise from north", example="0.0", dim="heading"),
         "initial_airspeed_offset_fts": number("initial airspeed minus V_ref [ft/s]", example="0.0"),
+        "envelope_altitude_ft": number("envelope: largest altitude change |h - h_0| [ft] counted as inside it (the density "
+                                       "is that of atmosphere.altitude_ft throughout; 1,000 ft changes it by about 3 %)",
+                                       0, lo_open=True, example="1000.0", default=1000.0),
         "dtype": choice("floating-point precision", lambda: ["float64", "float32"], example='"float64"'),
         "flight": choice('flight model: "3d" (the full point mass) or "level" (the paper\'s level-flight model: '
                          "gamma held at 0, C_L from Eq. CL_control)", _flight_models,

@@ -14,6 +14,7 @@ by at most rate * (stage time - step start).  The step-start control is the actu
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import jax
@@ -45,6 +46,19 @@ class Schedule(NamedTuple):
         return self.dt * self.steps
 
 
+class Envelope(NamedTuple):
+    """The flight envelope that ``Health`` counts departures from (normalized).  Nothing in the
+    flight enforces it: it says where a flight's numbers stop meaning anything physical.
+
+    Attributes:
+        load_factor_max: largest load factor n = L/(m g) = rho_bar V^2 C_L.
+        altitude_band: largest |h - h_0|.
+    """
+
+    load_factor_max: Any = math.inf
+    altitude_band: Any = math.inf
+
+
 class Model(NamedTuple):
     """All normalized parameters of one flight (a pytree: vmap over any leaf).
 
@@ -53,6 +67,7 @@ class Model(NamedTuple):
         wind: the wind model's spec (``run`` replaces it with the realized parameters).
         initial: the initial flight state.
         sensors: the sensor model's parameters.
+        envelope: the envelope the health counters check.
     """
 
     aircraft: Aircraft
@@ -61,6 +76,7 @@ class Model(NamedTuple):
     wind: object
     initial: FlightState
     sensors: Any = ()
+    envelope: Envelope = Envelope()
 
 
 class Components(NamedTuple):
@@ -103,6 +119,13 @@ class Health(NamedTuple):
         bound_steps: (3,) steps where the (P, C_L, mu) law exceeded its bound.
         rate_steps: (3,) steps where a rate limit acted on (P, C_L, mu).
         guidance: (4,) guidance updates with each ``GuidanceEvents`` flag set.
+        above_vmax_steps: steps that started above V_max.
+        altitude_band_steps: steps that started more than ``Envelope.altitude_band`` from h_0.
+        load_factor_steps: steps whose applied controls gave a load factor above
+            ``Envelope.load_factor_max``.
+
+    The last three are the envelope: a flight with any of them is outside what the model's
+    numbers describe (``outside_envelope``).
     """
 
     nonfinite_steps: jnp.ndarray
@@ -110,6 +133,14 @@ class Health(NamedTuple):
     bound_steps: jnp.ndarray
     rate_steps: jnp.ndarray
     guidance: jnp.ndarray
+    above_vmax_steps: jnp.ndarray
+    altitude_band_steps: jnp.ndarray
+    load_factor_steps: jnp.ndarray
+
+    @property
+    def outside_envelope(self):
+        """True where any envelope counter is non-zero."""
+        return (self.above_vmax_steps > 0) | (self.altitude_band_steps > 0) | (self.load_factor_steps > 0)
 
 
 class SimState(NamedTuple):
@@ -200,7 +231,7 @@ def init(model: Model, strategy: Strategy) -> SimState:
         work=Work(work_zero, work_zero, work_zero, work_zero),
         actuators=Controls(wind_zero, wind_zero, wind_zero),  # replaced in ``run`` before stepping
         command=command,
-        health=Health(jnp.int32(0), jnp.int32(0), zeros3, zeros3, jnp.zeros(4, jnp.int32)),
+        health=Health(jnp.int32(0), jnp.int32(0), zeros3, zeros3, jnp.zeros(4, jnp.int32), jnp.int32(0), jnp.int32(0), jnp.int32(0)),
         step=jnp.int32(0),
         strategy_state=strategy.init(_context(model)),
     )
@@ -234,11 +265,17 @@ def step(state: SimState, model: Model, components: Components, dt: float):
     # XLA's CPU fusion recompute the whole RK4 step inside every consumer of the flag.
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree_util.tree_leaves(y)]))
     h = state.health
+    now, count = state.flight, lambda flag: flag.astype(jnp.int32)
+    load_factor = model.aircraft.rho_bar * now.airspeed**2 * jnp.abs(applied.lift_coefficient)  # L / (m g)
     health = h._replace(
-        nonfinite_steps=h.nonfinite_steps + (~finite).astype(jnp.int32),
-        below_vmin_steps=h.below_vmin_steps + (state.flight.airspeed < v_min(model.aircraft)).astype(jnp.int32),
-        bound_steps=h.bound_steps + flags.bound.astype(jnp.int32),
-        rate_steps=h.rate_steps + flags.rate.astype(jnp.int32),
+        nonfinite_steps=h.nonfinite_steps + count(~finite),
+        below_vmin_steps=h.below_vmin_steps + count(now.airspeed < v_min(model.aircraft)),
+        bound_steps=h.bound_steps + count(flags.bound),
+        rate_steps=h.rate_steps + count(flags.rate),
+        above_vmax_steps=h.above_vmax_steps + count(now.airspeed > model.aircraft.v_max),
+        altitude_band_steps=h.altitude_band_steps
+        + count(jnp.abs(now.position[2] - model.initial.position[2]) > model.envelope.altitude_band),
+        load_factor_steps=h.load_factor_steps + count(load_factor > model.envelope.load_factor_max),
     )
     record = Record(t, state.flight, applied, state.command, wind.velocity)
     return state._replace(flight=flight, work=work, actuators=applied, health=health, step=state.step + 1), record

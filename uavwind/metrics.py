@@ -11,7 +11,8 @@
 Exclusion rule (explicit, reported): a trajectory with any non-finite step has no mean
 power; the heading is then dropped from that (strategy, grid point, seed) average *and*
 from the reference's, so every benefit stays paired.  ``excluded`` counts these.
-Trajectories that spent time below V_min are kept and reported (``stall_fraction``).
+Trajectories that spent time below V_min are kept and reported (``below_vmin_fraction``), and so
+are those that left the flight envelope (``outside_envelope``: counted in ``summary.csv``).
 
 Every result carries CF ``long_name`` and ``units`` attributes saying which quantity it is.
 """
@@ -70,6 +71,17 @@ def excluded(ds: xr.Dataset, measure: str = "mean_power") -> xr.DataArray:
     return _described(n, f"headings dropped from the {measure} averages by the exclusion rule", "1")
 
 
+ENVELOPE = ("above_vmax_fraction", "altitude_band_fraction", "load_factor_fraction")
+
+
+def outside_envelope(ds: xr.Dataset) -> xr.DataArray:
+    """Flights that left the envelope (``flight.Envelope``: above V_max, beyond the altitude
+    band or above the load factor) at any time, per strategy and grid point (summed over
+    seeds and headings).  They stay in the averages, flagged: their power is no physical saving."""
+    outside = sum((ds[name] > 0) for name in ENVELOPE)
+    return _described((outside > 0).sum(("heading", "seed")), "flights outside the flight envelope", "1")
+
+
 def seed_statistics(per_seed: xr.DataArray, level: float = 0.95) -> xr.Dataset:
     """Mean, Student-t confidence interval and count over the ``seed`` dimension.
 
@@ -107,6 +119,7 @@ def summary_table(ds: xr.Dataset):
             per_seed = benefit(ds, measure, reference)
             st = seed_statistics(per_seed)
             st["excluded"] = excluded(ds, measure)
+            st["outside_envelope"] = outside_envelope(ds)
             # A fixed row order (strategy, extra axes, frequency), whatever order xarray built.
             order = [d for d in per_seed.dims if d != "seed"]
             df = st.transpose(*order).to_dataframe(dim_order=order).reset_index()

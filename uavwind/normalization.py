@@ -24,7 +24,7 @@ from . import guidance, sensors, wind
 from .aircraft import Aircraft, v_ref
 from .config import Config
 from .dynamics import FlightState
-from .flight import SENSOR_STREAM, Components, Model, Schedule
+from .flight import SENSOR_STREAM, Components, Envelope, Model, Schedule
 from .guidance.base import GuidanceParams
 from .tracking import TrackingGains
 
@@ -197,7 +197,8 @@ def normalize(cfg: Config) -> Problem:
     )
     wind_model, wind_spec = _component("wind", wind.WIND_MODELS, cfg, scales)
     sensor_model, sensor_params = _component("sensors", sensors.SENSORS, cfg, scales)
-    model = Model(aircraft, cast(gains), cast(params), cast(wind_spec), initial, cast(sensor_params))
+    envelope = Envelope(a["load_factor_max"], scales.length(sim["envelope_altitude_ft"]))
+    model = Model(aircraft, cast(gains), cast(params), cast(wind_spec), initial, cast(sensor_params), cast(envelope))
     steps_per_update = round(gd["update_s"] / sim["dt_s"])
     schedule = Schedule(
         dt=float(scales.time(sim["dt_s"])),

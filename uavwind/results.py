@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -111,10 +111,27 @@ class SimulationResult:
         lines.append("limits active: " + (", ".join(active) if active else "none"))
         if h["below_vmin_fraction"] > 0:
             lines.append(f"below V_min {100 * h['below_vmin_fraction']:.1f} % of the time")
+        if h["outside_envelope"]:
+            lines.append("WARNING: outside the flight envelope, so these numbers are not a physical saving: " + envelope_account(h, cfg))
         events = [f"{k} {v}" for k, v in h["guidance_events"].items() if v]
         if events:
             lines.append("guidance events (updates): " + ", ".join(events))
         return "\n".join(lines)
+
+
+def envelope_account(health: Mapping[str, Any], config: Mapping[str, Any]) -> str:
+    """Which envelope limits a flight passed and for how long (``SimulationResult.health``)."""
+    a, sim = config["aircraft"], config["simulation"]
+    parts = [
+        f"{what} {100 * health[key]:.1f} % of the time"
+        for key, what in (
+            ("above_vmax_fraction", f"above V_max = {a['v_max_fts']:g} ft/s"),
+            ("altitude_band_fraction", f"more than {sim['envelope_altitude_ft']:g} ft from the start altitude"),
+            ("load_factor_fraction", f"load factor above {a['load_factor_max']:g}"),
+        )
+        if health[key] > 0
+    ]
+    return "; ".join(parts)
 
 
 def finite_or_none(x) -> float | None:
