@@ -1,14 +1,22 @@
-"""The seams of the outputs: units of config keys, the coordinates of extra axes, and a
-module graph that goes one way (no simulation here; the sweeps are in test_sweep.py)."""
+"""The seams of the outputs: units of config keys, the coordinates of extra axes, a module
+graph that goes one way, and the figures and summary table drawn from a small synthetic
+dataset shaped like a sweep's (no simulation here; the sweeps are in test_sweep.py)."""
 
 from __future__ import annotations
 
 import ast
+import json
 import re
 from pathlib import Path
+from types import SimpleNamespace
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+import xarray as xr
 
 import uavwind
-from uavwind import config, dataset, montecarlo
+from uavwind import config, dataset, metrics, montecarlo, plots
 from uavwind.variables import key_metadata
 
 from conftest import CONFIGS
@@ -93,3 +101,124 @@ def test_the_module_graph_has_no_cycle():
 
     for m in sorted(graph):
         visit(m)
+
+
+STRATEGIES = ["reference", "airspeed", "heading", "airspeed+heading"]
+FREQUENCIES = [1e-4, 1e-3, 1e-2, 5e-2]
+FREQ_KEY = "wind.sinusoidal.frequency_rad_per_ft"
+
+
+def _sweep_like(benefits, seeds=2, headings=(0.0, 90.0, 180.0, 270.0)):
+    """A dataset shaped like a sweep's (strategy, frequency, seed, heading) with the reference
+    at power 1 and strategy s at 1 - benefits[s][frequency][seed] at every heading (so its
+    per-seed benefit is exactly that); energy-corrected power a tenth of the saving."""
+    b = np.asarray(benefits, float)  # (strategy but reference, frequency, seed)
+    power = np.ones((len(STRATEGIES), len(FREQUENCIES), seeds, len(headings)))
+    power[1:] -= b[..., None]
+    dims = ("strategy", "frequency", "seed", "heading")
+    cfg = config.load(CONFIGS / "quick.toml").to_dict()
+    return xr.Dataset(
+        {"mean_power": (dims, power), "energy_corrected_power": (dims, 1 - (1 - power) / 10)},
+        coords={"strategy": STRATEGIES,
+                "frequency": ("frequency", FREQUENCIES, {"long_name": "wind frequency", "units": "rad/ft", "key": FREQ_KEY}),
+                "seed": np.arange(seeds), "heading": ("heading", list(headings), {"long_name": "initial heading", "units": "deg"})},
+        attrs={"trim_power": 1.0, "config": json.dumps(cfg)},
+    )
+
+
+# Per-seed benefits: airspeed near 1 % with seeds 0.5 % apart (t(0.975, 1) = 12.7: an interval
+# of +- 3.2 %, far beyond the means); heading near -0.5 % with a narrow interval; airspeed+heading the same in both seeds.
+BENEFITS = [[[0.0075, 0.0125]] * 4, [[-0.005, -0.0049]] * 4, [[0.002, 0.002], [0.003, 0.003], [0.004, 0.004], [0.005, 0.005]]]
+
+
+@pytest.fixture
+def benefit_fig():
+    fig = plots.benefit_plot(_sweep_like(BENEFITS))
+    yield fig
+    plt.close(fig)
+
+
+def test_benefit_panels_share_a_y_range_set_by_the_means_and_mark_clipped_intervals(benefit_fig):
+    axes = benefit_fig.axes
+    assert len(axes) == 2  # one panel per measure
+    assert axes[0].get_ylim() == axes[1].get_ylim()
+    lo, hi = axes[0].get_ylim()
+    means = [100 * np.mean(b) for b in np.asarray(BENEFITS).reshape(-1, 2)] + [0.0]  # percent; zero shown
+    span = max(means) - min(means)
+    assert min(means) - 0.11 * span <= lo < min(means) and max(means) < hi <= max(means) + 0.11 * span
+    # The airspeed interval (+- 3.2 %) runs off both edges at every frequency: marked there;
+    # the other intervals, and every energy-corrected one (a tenth of it), fit inside.
+    color = plots._style("airspeed", 0)["color"]
+    marks = [line for line in axes[0].get_lines() if line.get_gid() == "clipped"]
+    assert {m.get_color() for m in marks} == {color} and all(m.get_clip_on() is False for m in marks)
+    assert sorted(float(y) for m in marks for y in m.get_ydata()) == [lo] * 4 + [hi] * 4
+    assert not [line for line in axes[1].get_lines() if line.get_gid() == "clipped"]
+    assert "runs off the axis" in benefit_fig.get_suptitle()
+
+
+def test_benefit_strategies_have_markers_at_the_sampled_values_and_distinct_styles(benefit_fig):
+    for ax in benefit_fig.axes:
+        bars = {c.get_label(): c for c in ax.containers}
+        assert list(bars) == STRATEGIES[1:]
+        styles = set()
+        gap = np.diff(np.log10(FREQUENCIES)).min()
+        for name, c in bars.items():
+            line = c.lines[0]
+            assert c.has_yerr and line.get_marker() not in (None, "None", "", " ")
+            # At the sampled frequencies, set apart by less than a fifth of their spacing.
+            np.testing.assert_allclose(np.log10(line.get_xdata()), np.log10(FREQUENCIES), atol=0.21 * gap)
+            styles.add((line.get_color(), str(line.get_linestyle()), line.get_marker()))
+        colors, lines, markers = zip(*styles)
+        assert len(set(colors)) == len(set(lines)) == len(set(markers)) == len(bars)
+        assert ax.get_xscale() == "log"
+
+
+def test_benefit_vs_heading_says_the_measure_and_mean_over_seeds_with_intervals():
+    ds = _sweep_like(BENEFITS)
+    ds["mean_power"][{"strategy": 1, "heading": 1, "seed": 0}] = 0.9  # airspeed, heading 90, seed 0: 10 %
+    fig = plots.benefit_heading_plot(ds)
+    try:
+        assert [ax.get_title() for ax in fig.axes] == ["mean power (paper's measure)", "energy-corrected mean power"]
+        for ax, measure in zip(fig.axes, metrics.MEASURES):
+            assert measure in ax.get_ylabel() and "mean over 2 seeds" in ax.get_ylabel()
+            bars = {c.get_label(): c for c in ax.containers}
+            assert list(bars) == STRATEGIES[1:] and all(c.has_yerr for c in bars.values())
+        # At the config's frequency (0.05 rad/ft): airspeed's seeds 10 % and 1.25 % at heading 90.
+        y = fig.axes[0].containers[0].lines[0].get_ydata()
+        np.testing.assert_allclose(y, [1.0, (10 + 1.25) / 2, 1.0, 1.0])
+        assert fig.axes[0].get_ylim() == fig.axes[1].get_ylim()
+        assert "mean over 2 seeds" in fig.get_suptitle() and "0.05" in fig.get_suptitle()
+    finally:
+        plt.close(fig)
+
+
+def test_trajectory_title_names_the_wind_model_its_values_the_heading_and_the_seed(monkeypatch, tmp_path):
+    cfg = config.load(CONFIGS / "quick.toml", {"simulation.heading_deg": 135.0, "wind.seed": 7,
+                                                "wind.sinusoidal.frequency_rad_per_ft": 0.02}).to_dict()
+    seen = {}
+    monkeypatch.setattr(plots, "_trajectory_figure", lambda tr, title, path, arrows=12: seen.setdefault("title", title))
+    plots.trajectory_figure(SimpleNamespace(trajectory={}, config=cfg), tmp_path / "t.png", seed_index=3)
+    title = seen["title"]
+    for part in ("reference in sinusoidal wind", "initial heading 135 deg", "wind seed 7 realization 3",
+                 "frequency_rad_per_ft = 0.02", "eps_m = 0.3", "mean_speed_fts = [10, 30]"):
+        assert part in title, (part, title)
+
+
+def test_summary_table_is_in_percent_with_intervals_beside_the_mean_and_one_row_order():
+    ds = _sweep_like(BENEFITS)
+    table = metrics.summary_table(ds)
+    assert list(table.columns) == ["measure", "reference", "strategy", "frequency_rad_per_ft", "benefit_pct", "ci_low_pct",
+                                   "ci_high_pct", "n_seeds", "excluded"]
+    blocks = [g.reset_index(drop=True) for _, g in table.groupby(["measure", "reference"], sort=False)]
+    assert len(blocks) == 4
+    for block in blocks:  # strategy as swept, then frequency ascending: the same in every block
+        assert list(block["strategy"]) == [s for s in STRATEGIES for _ in FREQUENCIES]
+        assert list(block["frequency_rad_per_ft"]) == FREQUENCIES * len(STRATEGIES)
+    row = table[(table.measure == "mean_power") & (table.reference == "in_wind") & (table.strategy == "airspeed")].iloc[0]
+    assert row["benefit_pct"] == 1.0  # seeds 0.75 % and 1.25 %
+    half = 12.706204736174707 * 0.0025 * np.sqrt(2) / np.sqrt(2) * 100  # t(0.975, 1) sd / sqrt(2), in percent
+    assert row["ci_low_pct"] == round(1.0 - half, 3) and row["ci_high_pct"] == round(1.0 + half, 3)
+    st = metrics.seed_statistics(metrics.benefit(ds, "energy_corrected_power", "no_wind"))
+    ec = table[(table.measure == "energy_corrected_power") & (table.reference == "no_wind")]
+    np.testing.assert_array_equal(ec["benefit_pct"], np.round(100 * st["mean"].transpose("strategy", "frequency").values.ravel(), 3))
+    assert not any(np.signbit(table["benefit_pct"]) & (table["benefit_pct"] == 0))  # no "-0.0"

@@ -110,7 +110,7 @@ def test_results_round_trip(small_sweep):
 
     csv = pd.read_csv(out / SUMMARY_CSV)
     table = metrics.summary_table(back)
-    np.testing.assert_allclose(csv["benefit_mean"].values, table["benefit_mean"].values, rtol=1e-12, equal_nan=True)
+    np.testing.assert_allclose(csv["benefit_pct"].values, table["benefit_pct"].values, rtol=1e-12, equal_nan=True)
 
 
 def test_every_variable_and_coordinate_read_from_disk_has_units_and_long_name(small_sweep):

@@ -97,25 +97,56 @@ def seed_statistics(per_seed: xr.DataArray, level: float = 0.95) -> xr.Dataset:
     })
 
 
+# summary.csv gives benefits in percent to this many decimals (0.001 % is far below any
+# seed-to-seed spread; more digits would only be noise).
+PERCENT_DIGITS = 3
+# summary.csv's statistics columns, in this order: seed_statistics' name -> column name.
+SUMMARY_COLUMNS = {"mean": "benefit_pct", "ci_low": "ci_low_pct", "ci_high": "ci_high_pct", "n_seeds": "n_seeds",
+                   "excluded": "excluded"}
+
+
+def _percent(fraction: xr.DataArray) -> xr.DataArray:
+    """A fraction in percent, rounded to ``PERCENT_DIGITS`` decimals (-0.0 written as 0.0)."""
+    return (100 * fraction).round(PERCENT_DIGITS) + 0.0
+
+
 def summary_table(ds: xr.Dataset):
-    """Benefit vs frequency per strategy, measure and reference, as a pandas DataFrame."""
+    """Benefit statistics per measure, reference, strategy and grid point, as a pandas DataFrame.
+
+    Columns, in this order: ``measure``, ``reference``, ``strategy``, the grid axes in the
+    dataset's order (``frequency`` written ``frequency_rad_per_ft``), ``benefit_pct`` (mean
+    over seeds), ``ci_low_pct`` and ``ci_high_pct`` (its 95 % Student-t interval), all three
+    in percent rounded to ``PERCENT_DIGITS`` decimals, ``n_seeds`` and ``excluded``.  Every
+    (measure, reference) block lists its rows in one order: strategy as swept, then the grid
+    axes, the last varying fastest.
+    """
     import pandas as pd
 
+    order = [d for d in ds["mean_power"].dims if d not in ("seed", "heading")]
     frames = []
     for measure in MEASURES:
         for reference in REFERENCES:
-            per_seed = benefit(ds, measure, reference)
-            st = seed_statistics(per_seed)
+            st = seed_statistics(benefit(ds, measure, reference))
             st["excluded"] = excluded(ds, measure)
-            # A fixed row order (strategy, extra axes, frequency), whatever order xarray built.
-            order = [d for d in per_seed.dims if d != "seed"]
+            for name in ("mean", "ci_low", "ci_high"):
+                st[name] = _percent(st[name])
+            # Transposed: xarray orders a result's dims by its operands, differently per reference.
             df = st.transpose(*order).to_dataframe(dim_order=order).reset_index()
+            df = df[order + list(SUMMARY_COLUMNS)].rename(columns=SUMMARY_COLUMNS)
             df.insert(0, "reference", reference)
             df.insert(0, "measure", measure)
             frames.append(df)
-    out = pd.concat(frames, ignore_index=True)
-    out = out.rename(columns={"frequency": "frequency_rad_per_ft", "mean": "benefit_mean", "ci_low": "benefit_ci_low", "ci_high": "benefit_ci_high"})
-    return out
+    return pd.concat(frames, ignore_index=True).rename(columns={"frequency": "frequency_rad_per_ft"})
+
+
+def heading_benefit(ds: xr.Dataset, measure: str = "mean_power") -> xr.DataArray:
+    """Per-seed benefit (P0 - P) / P0 of every strategy at each initial heading against the
+    reference flown through the same wind from the same heading (a fraction, units "1";
+    NaN where either flight went non-finite)."""
+    power = ds[measure]
+    ref = power.sel(strategy="reference")
+    what = f"benefit (P0 - P) / P0 at each initial heading, P the {measure}, against {REFERENCES['in_wind']}"
+    return _described((ref - power) / ref, what, "1")
 
 
 def nearest(values, target) -> int:

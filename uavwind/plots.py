@@ -11,19 +11,45 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def trajectory_figure(result, path: str | Path, arrows: int = 12):
-    """Ground track with wind arrows, and V, Psi, P, C_L, mu against time [s].
+def trajectory_figure(result, path: str | Path, arrows: int = 12, seed_index: int = 0):
+    """Ground track with wind arrows, and V, Psi, P, C_L, mu against time [s], titled with
+    ``trajectory_title``.
 
     Args:
         result: a ``SimulationResult`` with a trajectory (``simulate(..., record=True)``).
         path: output file; the format follows its suffix (.png, .pdf, ...).
         arrows: number of wind arrows along the track.
+        seed_index: the wind realization ``result`` was flown with (``simulate``'s seed_index).
     """
     if result.trajectory is None:
         raise ValueError("the result holds no trajectory; simulate with record=True")
-    cfg = result.config
-    title = f"{cfg['guidance']['strategy']} in {cfg['wind']['model']} wind"
-    return _trajectory_figure(result.trajectory, title, path, arrows)
+    return _trajectory_figure(result.trajectory, trajectory_title(result.config, seed_index), path, arrows)
+
+
+def _short(value) -> str:
+    """A config value for a title: numbers to 3 significant digits, lists bracketed."""
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_short(v) for v in value) + "]"
+    return f"{value:.3g}" if isinstance(value, (float, np.floating)) else str(value)
+
+
+def trajectory_title(cfg: dict, seed_index: int = 0, swept: dict | None = None) -> str:
+    """The title of a flight's figure: strategy, wind model with its parameters, initial
+    heading and wind seed.
+
+    Args:
+        cfg: the resolved config (``Config.to_dict()``, the flat sections).
+        seed_index: the wind realization of the base seed ``wind.seed`` (``simulate``'s seed_index).
+        swept: further ``{"section.key": value}`` to name (a sweep's grid point off the wind model).
+    """
+    import textwrap
+
+    model = cfg["wind"]["model"]
+    params = ", ".join(f"{k} = {_short(v)}" for k, v in cfg.get(f"wind.{model}", {}).items())
+    extra = "".join(f", {k} = {_short(v)}" for k, v in (swept or {}).items())
+    head = (f"{cfg['guidance']['strategy']} in {model} wind, initial heading {cfg['simulation']['heading_deg']:g} deg, "
+            f"wind seed {cfg['wind']['seed']} realization {seed_index}{extra}")
+    return "\n".join([head] + textwrap.wrap(f"{model}: {params}", 110) if params else [head])
 
 
 def _trajectory_figure(tr, title, path, arrows=12):
@@ -46,7 +72,7 @@ def _trajectory_figure(tr, title, path, arrows=12):
     ax.set_ylabel("north y [kft]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title(title, fontsize=10)
+    fig.suptitle(title, fontsize=10)
     panels = [
         ("airspeed_fts", "airspeed_command_fts", "V [ft/s]"),
         ("heading_deg", "heading_command_deg", "Ψ [deg]"),
@@ -74,18 +100,21 @@ def _trajectory_figure(tr, title, path, arrows=12):
     return Path(path)
 
 
-# Line styles of the paper's Fig. RB1 (airspeed dashed, airspeed+heading solid), then the rest.
+# Line styles of the paper's Fig. RB1 (airspeed dashed, airspeed+heading solid), then the
+# rest; each strategy also has its own colour and marker (no triangles: they mark clipping).
 _STYLE = {
-    "airspeed": dict(ls="--", color="C0"),
-    "airspeed+heading": dict(ls="-", color="C1"),
-    "heading": dict(ls=":", color="C2"),
-    "safeguarded": dict(ls="-.", color="C3"),
-    "exact": dict(ls=(0, (1, 1)), color="C4"),
+    "airspeed": dict(ls="--", color="C0", marker="s"),
+    "airspeed+heading": dict(ls="-", color="C1", marker="o"),
+    "heading": dict(ls=":", color="C2", marker="D"),
+    "safeguarded": dict(ls="-.", color="C3", marker="P"),
+    "exact": dict(ls=(0, (1, 1)), color="C4", marker="X"),
 }
+_OTHER_LINES = ("-", "--", "-.", ":", (0, (3, 1, 1, 1, 1, 1)))
+_OTHER_MARKERS = ("*", "p", "h", "8", "d")
 
 
 def _style(name, i):
-    return _STYLE.get(name, dict(ls="-", color=f"C{5 + i}"))
+    return _STYLE.get(name, dict(ls=_OTHER_LINES[i % 5], color=f"C{5 + i % 5}", marker=_OTHER_MARKERS[i % 5]))
 
 
 def grid_axes(ds) -> list[str]:
@@ -126,10 +155,56 @@ def _nearest_index(ds, dim) -> int:
     return nearest(list(ds[dim].values), _config_value(ds, dim))
 
 
-def benefit_figure(ds, path_stem):
-    """Benefit per strategy with 95 % bands against the sweep's first numeric axis (paper measure
-    and energy-corrected side by side); one row of panels per combination of the further
-    axes' values.  Without a numeric axis the strategies are the x axis."""
+_MEASURE_TITLES = {"mean_power": "mean power (paper's measure)",
+                   "energy_corrected_power": "energy-corrected mean power"}
+_CLIPPED = "▲/▼ on an axis edge: the interval runs off the axis"
+_DODGED = " (strategies set slightly apart along x)"
+
+
+def mean_limits(means, margin: float = 0.1) -> tuple[float, float]:
+    """y-limits that show every finite mean and zero, widened by ``margin`` of their span on
+    each side; intervals do not widen them (with few seeds one would flatten every curve)."""
+    v = np.asarray(means, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    lo, hi = (min(v.min(), 0.0), max(v.max(), 0.0)) if v.size else (0.0, 0.0)
+    span = hi - lo if hi > lo else 1.0  # all zero (or nothing finite): +- a margin around 0
+    return lo - margin * span, hi + margin * span
+
+
+def dodged(x, i: int, n: int, log: bool, width: float = 0.4) -> np.ndarray:
+    """Sampled values ``x`` shifted for the ``i``-th of ``n`` strategies, the shifts spread
+    evenly over ``width`` of the smallest spacing of ``x`` (in log10 on a log axis), so that
+    intervals at one value stand side by side instead of on top of each other."""
+    x = np.asarray(x, dtype=float)
+    u = np.log10(x) if log else x
+    gaps = np.diff(np.unique(u))
+    step = width * (gaps.min() if gaps.size else 1.0) / max(n - 1, 1)
+    u = u + (i - (n - 1) / 2) * step
+    return 10 ** u if log else u
+
+
+def _intervals(ax, x, st, name, i, ylim) -> bool:
+    """One strategy's means (markers joined by its line) with 95 % intervals as error bars,
+    and a triangle on the axis edge where an interval runs off it.  ``st``: percent values
+    ``mean``, ``ci_low``, ``ci_high`` along x.  Returns whether any interval was clipped."""
+    style = _style(name, i)
+    mean, low, high = (np.asarray(st[k], dtype=float) for k in ("mean", "ci_low", "ci_high"))
+    bars = ax.errorbar(x, mean, yerr=[mean - low, high - mean], label=name, lw=1.6, ms=5, capsize=3,
+                       elinewidth=0.9, **style)
+    for part in bars.lines[2]:  # the bars lighter than the line, so the means stay readable
+        part.set_alpha(0.6)
+    clipped = False
+    x = np.asarray(x)
+    for edge, beyond, marker in ((ylim[1], high > ylim[1], "^"), (ylim[0], low < ylim[0], "v")):
+        if beyond.any():
+            ax.plot(x[beyond], np.full(beyond.sum(), edge), ls="none", marker=marker, ms=6, color=style["color"],
+                    clip_on=False, gid="clipped")
+            clipped = True
+    return clipped
+
+
+def benefit_plot(ds):
+    """The figure of ``benefit_figure`` (a matplotlib Figure, not saved)."""
     import itertools
 
     from . import metrics
@@ -138,25 +213,26 @@ def benefit_figure(ds, path_stem):
     x_dim = next((d for d in axes_ if _numeric(ds, d)), None)
     further = [d for d in axes_ if d != x_dim]
     combos = list(itertools.product(*[range(ds.sizes[d]) for d in further])) or [()]
-    titles = {"mean_power": "mean power (paper's measure)", "energy_corrected_power": "energy-corrected mean power"}
-    stats = {m: metrics.seed_statistics(metrics.benefit(ds, m, "in_wind")) for m in metrics.MEASURES}
     names = [s for s in ds["strategy"].values if s != "reference"]
+    stats = {m: 100 * metrics.seed_statistics(metrics.benefit(ds, m, "in_wind")).sel(strategy=names)[["mean", "ci_low", "ci_high"]]
+             for m in metrics.MEASURES}
+    ylim = mean_limits([st["mean"].values for st in stats.values()])  # one range on every panel
+    n = int(ds.sizes["seed"])
     fig, grid = plt.subplots(len(combos), 2, figsize=(11, 4.2 * len(combos)), squeeze=False, constrained_layout=True)
+    clipped = False
     for row, combo in zip(grid, combos):
         where = dict(zip(further, combo))
         note = ", ".join(f"{_label(ds, d)} = {ds[d].values[i]}" for d, i in where.items())
         for ax, measure in zip(row, metrics.MEASURES):
             st = stats[measure].isel(where)
+            x = ds[x_dim].values if x_dim is not None else np.arange(len(names))
             for i, name in enumerate(names):
                 r = st.sel(strategy=name)
-                style = _style(name, i)
                 if x_dim is None:
-                    ax.errorbar([i], 100 * r["mean"], yerr=[[100 * (r["mean"] - r["ci_low"])], [100 * (r["ci_high"] - r["mean"])]],
-                                fmt="o", color=style["color"], label=name)
-                    continue
-                x = ds[x_dim].values
-                ax.plot(x, 100 * r["mean"], label=name, lw=1.6, **style)
-                ax.fill_between(x, 100 * r["ci_low"], 100 * r["ci_high"], color=style["color"], alpha=0.15, lw=0)
+                    r = r.expand_dims("strategy")
+                    clipped |= _intervals(ax, x[i:i + 1], r, name, i, ylim)
+                else:
+                    clipped |= _intervals(ax, dodged(x, i, len(names), _log_scale(x)), r, name, i, ylim)
             ax.axhline(0, color="k", lw=0.6)
             if x_dim is None:
                 ax.set_xticks(range(len(names)), names, rotation=20, fontsize=8)
@@ -164,36 +240,63 @@ def benefit_figure(ds, path_stem):
                 if _log_scale(ds[x_dim].values):
                     ax.set_xscale("log")
                 ax.set_xlabel(_label(ds, x_dim))
-            ax.set_ylabel("benefit B against the in-wind reference [%]")
-            ax.set_title(titles[measure] + (f"\n{note}" if note else ""), fontsize=10)
+            ax.set_ylim(*ylim)
+            ax.set_ylabel(f"benefit B of {measure} [%]\nmean over {n} seeds, vs the in-wind reference", fontsize=9)
+            ax.set_title(_MEASURE_TITLES.get(measure, measure) + (f"\n{note}" if note else ""), fontsize=10)
             ax.grid(alpha=0.3, which="both")
     grid[0][0].legend(fontsize=8)
-    n = int(ds.sizes["seed"])
     against = f" vs {_label(ds, x_dim)}" if x_dim else ""
-    fig.suptitle(f"Benefit{against}: mean over {n} seeds, 95 % t-interval bands", fontsize=10)
-    return _save(fig, path_stem)
+    fig.suptitle(f"Benefit{against}: mean over {n} seeds with 95 % t-intervals" + (_DODGED if x_dim and len(names) > 1 else "")
+                 + "; y-range set by the means" + (f"\n{_CLIPPED}" if clipped else ""), fontsize=10)
+    return fig
 
 
-def benefit_heading_figure(ds, path_stem):
-    """Benefit vs initial heading (mean over seeds), on every axis at the value nearest the
-    config's own value of that key (the sample point)."""
+def benefit_figure(ds, path_stem):
+    """Benefit per strategy with 95 % intervals (error bars) against the sweep's first numeric
+    axis, one panel per measure (the paper's and the energy-corrected one), on one y-range
+    set by the means (an interval that runs off it is marked on the edge); one row of
+    panels per combination of the further axes' values.  Without a numeric axis the
+    strategies are the x axis.  Writes ``path_stem``.png and .pdf; returns the paths."""
+    return _save(benefit_plot(ds), path_stem)
+
+
+def benefit_heading_plot(ds):
+    """The figure of ``benefit_heading_figure`` (a matplotlib Figure, not saved)."""
+    from . import metrics
+
     where = {d: _nearest_index(ds, d) for d in grid_axes(ds)}
     note = ", ".join(f"{_label(ds, d)} = {ds[d].values[i]:.3g}" if _numeric(ds, d) else f"{d} = {ds[d].values[i]}"
                      for d, i in where.items())
     sub = ds.isel(where)
-    power = sub["mean_power"]
-    ref = power.sel(strategy="reference")
-    per = ((ref - power) / ref).mean("seed")
-    fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
-    for i, name in enumerate(s for s in ds["strategy"].values if s != "reference"):
-        ax.plot(sub["heading"].values, 100 * per.sel(strategy=name), label=name, lw=1.4, **_style(name, i))
-    ax.axhline(0, color="k", lw=0.6)
-    ax.set_xlabel("initial heading Ψ₀ [deg]")
-    ax.set_ylabel("benefit against the in-wind reference [%]")
-    ax.set_title("Benefit vs initial heading" + (f" at {note}" if note else ""), fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path_stem)
+    names = [s for s in ds["strategy"].values if s != "reference"]
+    stats = {m: 100 * metrics.seed_statistics(metrics.heading_benefit(sub, m)).sel(strategy=names)[["mean", "ci_low", "ci_high"]]
+             for m in metrics.MEASURES}
+    ylim = mean_limits([st["mean"].values for st in stats.values()])
+    n = int(ds.sizes["seed"])
+    fig, row = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    clipped = False
+    for ax, measure in zip(row, metrics.MEASURES):
+        for i, name in enumerate(names):
+            r = stats[measure].sel(strategy=name).transpose("heading")
+            clipped |= _intervals(ax, dodged(sub["heading"].values, i, len(names), False), r, name, i, ylim)
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_ylim(*ylim)
+        ax.set_xlabel("initial heading Ψ₀ [deg]")
+        ax.set_ylabel(f"benefit B of {measure} [%]\nmean over {n} seeds, vs the in-wind reference", fontsize=9)
+        ax.set_title(_MEASURE_TITLES.get(measure, measure), fontsize=10)
+        ax.grid(alpha=0.3)
+    row[0].legend(fontsize=8)
+    fig.suptitle("Benefit vs initial heading" + (f" at {note}" if note else "")
+                 + f": mean over {n} seeds with 95 % t-intervals" + (_DODGED if len(names) > 1 else "")
+                 + (f"\n{_CLIPPED}" if clipped else ""), fontsize=10)
+    return fig
+
+
+def benefit_heading_figure(ds, path_stem):
+    """Benefit vs initial heading, one panel per measure: the mean over seeds of the
+    per-heading benefit with 95 % intervals, on every axis at the value nearest the config's
+    own value of that key (the sample point).  Writes ``path_stem``.png and .pdf."""
+    return _save(benefit_heading_plot(ds), path_stem)
 
 
 def _save(fig, path_stem):
@@ -226,9 +329,16 @@ def sweep_figures(directory):
         with np.load(npz) as data:
             meta = json.loads(str(data["meta"]))
             tr = {k: data[k] for k in data.files if k != "meta"}
-        point = ", ".join(f"{k.rpartition('.')[2]} = {v:.3g}" if isinstance(v, float) else f"{k.rpartition('.')[2]} = {v}"
-                          for k, v in meta.items() if k not in ("strategy", "wind", "seed", "mean_power"))
-        title = f"{meta['strategy']} in {meta['wind']} wind, {point}, seed {meta['seed']}"
+        # The sweep's config at the sample point: the same title as ``simulate --plot``'s.
+        cfg = _config(ds)
+        cfg["guidance"] = {**cfg["guidance"], "strategy": meta["strategy"]}
+        point = {k: v for k, v in meta.items() if "." in k}
+        for key, value in point.items():
+            sec, _, name = key.rpartition(".")
+            cfg[sec] = {**cfg.get(sec, {}), name: value}
+        model = cfg["wind"]["model"]
+        swept = {k: v for k, v in point.items() if not k.startswith(f"wind.{model}.") and k not in ("simulation.heading_deg", "wind.model")}
+        title = trajectory_title(cfg, meta["seed"], swept)
         for ext in ("png", "pdf"):
             paths.append(_trajectory_figure(tr, title, figs / f"trajectory.{ext}"))
     return paths
