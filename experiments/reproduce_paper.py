@@ -5,9 +5,11 @@
     python experiments/reproduce_paper.py --resume   # finish an interrupted run (paper.toml: ~37 min here)
 
 Runs the main sweep, a linear-shear control and a uniform-wind control (same grid of
-headings and strategies, one frequency), then sets each claim of the paper beside the
-measured numbers with 95 % confidence intervals and marks it reproduced or not.  The
-criteria are fixed here, before looking at results; nothing is tuned to make a claim hold.
+headings and strategies, one frequency), each in both flight models (``[simulation]
+flight``: the 3-D point mass, and the paper's level-flight model under ``level/``), then
+sets each claim of the paper beside the measured numbers with 95 % confidence intervals
+and marks it reproduced or not.  The criteria are fixed here, before looking at results;
+nothing is tuned to make a claim hold.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from uavwind.config import parse_assignment
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
+LEVEL = {"simulation.flight": "level"}
 SHEAR = {"wind.model": "linear", "wind.linear.gradient_per_s": [[0.0, 4.784e-3, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
          "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [0.05], "sweep.seeds": 1}
 UNIFORM = {"wind.model": "uniform", "wind.uniform.velocity_fts": [0.0, 20.0, 0.0],
@@ -89,6 +92,76 @@ def control_line(ds, measure):
     return {s: float(st["mean"].sel(strategy=s).isel(frequency=0)) for s in ds["strategy"].values if s != "reference"}
 
 
+MEASURE_TITLES = (("mean_power", "paper's measure (mean power)"), ("energy_corrected_power", "energy-corrected mean power"))
+
+
+def claims_and_tables(main_ds, uniform, heading):
+    """The claims table and the benefit-vs-frequency table of one flight model, both measures."""
+    lines = []
+    for measure, title in MEASURE_TITLES:
+        rows, st = claims(main_ds, measure)
+        lines += [f"{heading} Claims, {title}", "", "| paper's claim | measured | verdict | criterion |", "| --- | --- | --- | --- |"]
+        lines += [f"| {c} | {m} | **{v}** | {k} |" for c, m, v, k in rows]
+        uni = control_line(uniform, measure)
+        lines += ["| A benefit even in a constant wind field | uniform 20 ft/s wind: " + ", ".join(f"{s} {pct(b)}" for s, b in uni.items())
+                  + " | **" + ("reproduced" if max(uni.values()) > 1e-3 else "not reproduced") + "** | "
+                  "criterion: any strategy above +0.1 % in the uniform-wind control |", ""]
+        lines += ["Benefit vs frequency (mean [95 % interval]):", "",
+                  "| frequency [rad/ft] | " + " | ".join(s for s in main_ds["strategy"].values if s != "reference") + " |",
+                  "| --- |" + " --- |" * (main_ds.sizes["strategy"] - 1)]
+        for i, f in enumerate(main_ds["frequency"].values):
+            cells = [ci(st.sel(strategy=s).isel(frequency=i)) for s in main_ds["strategy"].values if s != "reference"]
+            lines.append(f"| {f:.3g} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def level_section(runs):
+    """The level-flight model beside the 3-D one on the same grid."""
+    full, level = runs["3d", "main"], runs["level", "main"]
+    strategies = [s for s in full["strategy"].values if s != "reference"]
+    lines = ["## Level flight: the paper's own 2-D model", "",
+             "The same grid, sweeps and criteria with `[simulation] flight = \"level\"`: gamma held at 0 and C_L "
+             "from Eq. CL_control taken literally (bounded and rate-limited), so the vertical force balance is "
+             "assumed rather than flown and no strategy can trade altitude for power. Above, in the 3-D model, "
+             "C_L saturates near V_min and the aircraft sinks; the paper's measure credits the potential energy "
+             "spent. Wall time of the level sweeps: "
+             f"{level.attrs['wall_time_s']:.0f} s on {level.attrs.get('devices', '?')} CPU devices.", ""]
+    lines += claims_and_tables(level, runs["level", "uniform"], "###")
+    lines += ["### The two models side by side", "",
+              "Mean benefit over seeds [95 % interval] of each strategy, 3-D model / level model, paper's measure "
+              "and energy-corrected:", "",
+              "| frequency [rad/ft] | measure | " + " | ".join(strategies) + " |",
+              "| --- | --- |" + " --- |" * len(strategies)]
+    stats_of = {(flight, m): metrics.seed_statistics(metrics.benefit(ds, m))
+                for flight, ds in (("3d", full), ("level", level)) for m, _ in MEASURE_TITLES}
+    for i, f in enumerate(full["frequency"].values):
+        for m, title in MEASURE_TITLES:
+            cells = [ci(stats_of["3d", m].sel(strategy=s).isel(frequency=i)) + " / "
+                     + ci(stats_of["level", m].sel(strategy=s).isel(frequency=i)) for s in strategies]
+            lines.append(f"| {f:.3g} | {'paper' if m == 'mean_power' else 'energy-corrected'} | " + " | ".join(cells) + " |")
+    lines.append("")
+    # Where the models part: altitude spent and the C_L bound, at the 3-D model's best frequency.
+    k = int(np.nanargmax(stats_of["3d", "mean_power"]["mean"].sel(strategy="airspeed+heading").values))
+    fk = float(full["frequency"].values[k])
+    def account(ds):
+        alt = ds["final_altitude_ft"].isel(frequency=k).mean(("seed", "heading"))
+        cl = ds["bound_fraction"].isel(frequency=k).sel(control="lift_coefficient").mean(("seed", "heading"))
+        return {s: (float(alt.sel(strategy=s)), 100 * float(cl.sel(strategy=s))) for s in ["reference", *strategies]}
+    acc3, accl = account(full), account(level)
+    lines += [f"At {fk:.3g} rad/ft (the 3-D model's best frequency for airspeed+heading), mean final altitude change "
+              "and the fraction of time C_L sat at its bound, 3-D / level: "
+              + "; ".join(f"{s} {acc3[s][0]:+.0f} ft, {acc3[s][1]:.0f} % / {accl[s][0]:+.0f} ft, {accl[s][1]:.0f} %"
+                          for s in acc3) + ".", ""]
+    shear3, shearl = control_line(runs["3d", "shear"], "mean_power"), control_line(runs["level", "shear"], "mean_power")
+    lines += ["Linear shear control (paper's measure), 3-D / level: "
+              + ", ".join(f"{s} {pct(shear3[s])} / {pct(shearl[s])}" for s in shear3) + ".", ""]
+    bad = int((level["nonfinite_steps"] > 0).sum())
+    lines += [f"Level model: non-finite trajectories {bad} of {level['mean_power'].size}; flights outside the envelope "
+              f"{int(metrics.outside_envelope(level).sum())} (3-D: {int(metrics.outside_envelope(full).sum())}).", ""]
+    return lines
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=str(REPO / "configs" / "paper.toml"))
@@ -101,13 +174,16 @@ def main(argv=None):
     uavwind.setup()  # float64 and the XLA flags, before anything starts JAX
     overrides = dict(parse_assignment(s) for s in args.set)
     out = Path(args.out)
-    if args.from_results:
-        main_ds, shear, uniform = (uavwind.open_sweep(out / name) for name in ("main", "shear", "uniform"))
-    else:
-        keep = {"overwrite": not args.resume, "resume": args.resume}
-        main_ds = uavwind.sweep(args.config, overrides, out=out / "main", **keep)
-        shear = uavwind.sweep(args.config, {**overrides, **SHEAR}, out=out / "shear", progress="quiet", **keep)
-        uniform = uavwind.sweep(args.config, {**overrides, **UNIFORM}, out=out / "uniform", progress="quiet", **keep)
+    runs = {}  # (flight model, sweep) -> dataset
+    for flight, model_overrides, where in (("3d", {}, out), ("level", LEVEL, out / "level")):
+        for name, extra in (("main", {}), ("shear", SHEAR), ("uniform", UNIFORM)):
+            if args.from_results:
+                runs[flight, name] = uavwind.open_sweep(where / name)
+                continue
+            keep = {"overwrite": not args.resume, "resume": args.resume}
+            runs[flight, name] = uavwind.sweep(args.config, {**overrides, **model_overrides, **extra}, out=where / name,
+                                               progress="auto" if name == "main" else "quiet", **keep)
+    main_ds, shear, uniform = runs["3d", "main"], runs["3d", "shear"], runs["3d", "uniform"]
 
     figs = Path(args.report).parent / "figures"
     figs.mkdir(exist_ok=True)
@@ -132,21 +208,7 @@ def main(argv=None):
              "(1/t_f) int P dt, and the energy-corrected mean power, which charges a flight for "
              "airspeed and altitude it lost (a strategy that descends is otherwise credited with the "
              "potential energy it spent).", ""]
-    for measure, title in (("mean_power", "paper's measure (mean power)"), ("energy_corrected_power", "energy-corrected mean power")):
-        rows, st = claims(main_ds, measure)
-        lines += [f"## Claims, {title}", "", "| paper's claim | measured | verdict | criterion |", "| --- | --- | --- | --- |"]
-        lines += [f"| {c} | {m} | **{v}** | {k} |" for c, m, v, k in rows]
-        uni = control_line(uniform, measure)
-        lines += ["| A benefit even in a constant wind field | uniform 20 ft/s wind: " + ", ".join(f"{s} {pct(b)}" for s, b in uni.items())
-                  + " | **" + ("reproduced" if max(uni.values()) > 1e-3 else "not reproduced") + "** | "
-                  "criterion: any strategy above +0.1 % in the uniform-wind control |", ""]
-        lines += ["Benefit vs frequency (mean [95 % interval]):", "",
-                  "| frequency [rad/ft] | " + " | ".join(s for s in main_ds["strategy"].values if s != "reference") + " |",
-                  "| --- |" + " --- |" * (main_ds.sizes["strategy"] - 1)]
-        for i, f in enumerate(main_ds["frequency"].values):
-            cells = [ci(st.sel(strategy=s).isel(frequency=i)) for s in main_ds["strategy"].values if s != "reference"]
-            lines.append(f"| {f:.3g} | " + " | ".join(cells) + " |")
-        lines.append("")
+    lines += claims_and_tables(main_ds, uniform, "##")
     # Why the verdicts come out as they do: the numbers behind the discussion, each sentence
     # stated from the measured values (the wording follows the numbers, not the other way round).
     others = [s_ for s_ in main_ds["strategy"].values if s_ != "reference"]
@@ -212,6 +274,7 @@ def main(argv=None):
               "wind field' cannot come from this model's physics.",
               "* Linear shear W_x = a y (a = 4.784e-3 1/s), benefits against the in-wind reference over "
               "the headings: " + ", ".join(f"{s} {pct(b)}" for s, b in shear_b.items()) + ".", "",
+              *level_section(runs),
               "## Health", ""]
     bad = int((main_ds["nonfinite_steps"] > 0).sum())
     stall = float((main_ds["below_vmin_fraction"] > 0).mean())
