@@ -32,3 +32,43 @@ def test_numpy_baseline_agrees_with_production(small_plan, strategy_index):
     if strategy_index:
         ref = montecarlo.run_chunk(small_plan, small_plan.chunks[0])["mean_power"].reshape(3, -1)[0]
         assert np.max(np.abs(base - ref) / ref) > 1e-4
+
+
+def _bench_result(quick: bool) -> dict:
+    """A ``bench()`` result of made-up numbers (the table is formatting only)."""
+    n = 96 if quick else 1728
+    r = {"workload": {"trajectories": n, "steps": 5000 if quick else 2000, "quick": quick, "devices": 2,
+                      "strategies": bench.STRATEGIES},
+         "throughput_f64": 2.0e6, "throughput_f64_one_device": 1.0e6, "throughput_f32": 1.5e6, "throughput_autodiff": 1.8e6,
+         "throughput_numpy": 4.0e5, "guidance_calls_per_s_closed_form": 3.0e6, "guidance_calls_per_s_autodiff": 1.0e6,
+         "compile_s_cold": 18.0, "compile_s_warm": 4.0, "peak_rss_mb": 1500.0, "numpy_max_rel_diff_mean_power": 2e-15}
+    if not quick:
+        r.update(end_to_end_s=50.0, end_to_end_trajectory_steps=1.0e8, throughput_end_to_end=2.0e6)
+    r["ratios_to_production"] = {"numpy": 0.2, "float32": 0.75, "autodiff_guidance": 0.9, "one_device": 0.5,
+                                 "guidance_closed_form_over_autodiff": 3.0}
+    return r
+
+
+@pytest.mark.parametrize("quick", [True, False])
+def test_bench_table_fills_every_cell_and_shows_the_targets_as_one_table(quick, monkeypatch):
+    import re
+
+    monkeypatch.setattr(bench, "_paper_trajectory_steps", lambda: 6_000_000_000)  # 50 min at 2e6/s
+    r = _bench_result(quick)
+    r["targets"] = bench.targets(r)
+    head, *tables = bench.table(r).split("\n\n")
+    assert head.startswith("workload:")
+    for t in tables:
+        header, rule, *rows = t.splitlines()
+        cells = lambda line: re.split(r"\s{2,}", line.strip())
+        assert rows and set(rule.replace(" ", "")) == {"-"} and all(cells(header))
+        for row in rows:
+            assert len(cells(row)) == len(cells(header)) and all(cells(row)), (header, row)
+    targets = [t for t in tables if "target" in t]
+    assert len(targets) == 1 and targets[0].startswith("target")
+    rows = targets[0].splitlines()[2:]
+    assert len(rows) == len(r["targets"])
+    paper = next(row for row in rows if "paper.toml" in row)
+    assert "50" in paper and "<= 10" in paper and "MISSED by 5.0x" in paper
+    numpy_row = next(row for row in rows if "NumPy" in row)
+    assert ("n/a at batch 96" in numpy_row) == quick

@@ -272,28 +272,66 @@ def targets(r: dict) -> dict:
     return out
 
 
+def _sci(x: float) -> str:
+    """3 significant digits, exponent without padding: 2.33e6."""
+    return f"{x:.3g}".replace("e+0", "e").replace("e+", "e").replace("e-0", "e-")
+
+
+def _grid(header: tuple, rows: list) -> str:
+    """Rows of equal length under a header, columns padded to their widest cell."""
+    widths = [max(len(str(row[i])) for row in [header, *rows]) for i in range(len(header))]
+    line = lambda row: "  ".join(str(c).ljust(w) for c, w in zip(row, widths)).rstrip()
+    return "\n".join([line(header), line(tuple("-" * w for w in widths))] + [line(row) for row in rows])
+
+
+# How each target of ``targets`` is read in the table: its measure and the better direction.
+_TARGET_TEXT = {
+    "production_over_numpy": ("production over NumPy baseline (x)", ">="),
+    "closed_form_over_autodiff_guidance": ("guidance call, closed form over grad+hessian (x)", ">="),
+    "two_devices_over_one": ("two devices over one (x)", ">="),
+    "paper_toml_minutes_estimated": ("configs/paper.toml, estimated (min)", "<="),
+    "peak_rss_gib": ("peak resident memory (GiB)", "<="),
+    "compile_s_warm": ("compile from a warm cache (s)", "<="),
+}
+
+
 def table(r: dict) -> str:
-    rows = [
-        ("production path, float64", f"{r['throughput_f64']:.3g} trajectory-steps/s", "1"),
-        ("production path, float64, one device", f"{r['throughput_f64_one_device']:.3g}", f"{r['ratios_to_production']['one_device']:.2f}"),
-        ("production path, float32", f"{r['throughput_f32']:.3g}", f"{r['ratios_to_production']['float32']:.2f}"),
-        ("guidance by jax.hessian", f"{r['throughput_autodiff']:.3g}", f"{r['ratios_to_production']['autodiff_guidance']:.2f}"),
-        ("NumPy baseline", f"{r['throughput_numpy']:.3g}", f"{r['ratios_to_production']['numpy']:.3f}"),
-        ("guidance call, closed form", f"{r['guidance_calls_per_s_closed_form']:.3g} calls/s", ""),
-        ("guidance call, grad+hessian", f"{r['guidance_calls_per_s_autodiff']:.3g} calls/s",
-         f"closed form {r['ratios_to_production']['guidance_closed_form_over_autodiff']:.2f}x"),
-        ("compile, cold / warm cache", f"{r['compile_s_cold']:.1f} s / {r['compile_s_warm']:.1f} s", ""),
-        ("peak resident memory", f"{r['peak_rss_mb']:.0f} MB", ""),
-        ("NumPy vs production, max rel. diff of mean power", f"{r['numpy_max_rel_diff_mean_power']:.1e}", ""),
+    """The text of ``uavwind bench``: throughputs, the other measurements, and the targets
+    (one table each, every cell filled)."""
+    ratio = r["ratios_to_production"]
+    per_s = "trajectory-steps/s"
+    paths = [
+        ("production path, float64", _sci(r["throughput_f64"]), "1"),
+        ("production path, float64, one device", _sci(r["throughput_f64_one_device"]), f"{ratio['one_device']:.2f}"),
+        ("production path, float32", _sci(r["throughput_f32"]), f"{ratio['float32']:.2f}"),
+        ("guidance by jax.grad/jax.hessian", _sci(r["throughput_autodiff"]), f"{ratio['autodiff_guidance']:.2f}"),
+        (f"NumPy baseline (batch {r['workload']['trajectories']})", _sci(r["throughput_numpy"]), f"{ratio['numpy']:.3f}"),
     ]
     if "end_to_end_s" in r:
-        rows.append(("production path, 1200 s flights end to end with compile", f"{r['end_to_end_s']:.1f} s",
-                     f"{r['throughput_end_to_end']:.3g}/s"))
+        paths.append(("production path, 1200 s flights end to end, compile included", _sci(r["throughput_end_to_end"]),
+                      f"{r['throughput_end_to_end'] / r['throughput_f64']:.2f}"))
+    other = [
+        ("guidance call, closed form", f"{_sci(r['guidance_calls_per_s_closed_form'])} calls/s"),
+        ("guidance call, jax.grad + jax.hessian", f"{_sci(r['guidance_calls_per_s_autodiff'])} calls/s"),
+        ("compile, empty cache", f"{r['compile_s_cold']:.1f} s"),
+        ("compile, warm cache", f"{r['compile_s_warm']:.1f} s"),
+        ("peak resident memory", f"{r['peak_rss_mb']:.0f} MB"),
+        ("NumPy vs production, max rel. diff of mean power", f"{r['numpy_max_rel_diff_mean_power']:.1e}"),
+    ]
+    if "end_to_end_s" in r:
+        other.append(("1200 s flights end to end, compile included",
+                      f"{r['end_to_end_s']:.1f} s for {_sci(r['end_to_end_trajectory_steps'])} trajectory-steps"))
+    goals = []
     for name, t in r.get("targets", {}).items():
+        text, sense = _TARGET_TEXT.get(name, (name, ""))
         verdict = "met" if t["met"] else f"MISSED by {t['factor']:.1f}x"
         if not t.get("applies", True):
-            verdict = f"n/a at batch {t['batch']}"
-        rows.append((f"target {name}", f"{t['measured']:.3g} (target {t['target']:g})", verdict))
+            verdict = f"n/a at batch {t['batch']} (applies from 1000)"
+        goals.append((text, f"{t['measured']:.3g}", f"{sense} {t['target']:g}".strip(), verdict))
     w = r["workload"]
     head = f"workload: {w['trajectories']} trajectories x {w['steps']} steps (timing window), {w['devices']} devices"
-    return head + "\n" + "\n".join(f"{a:<52} {b:>32} {c:>10}" for a, b, c in rows)
+    parts = [head, _grid(("path", per_s, "ratio to production float64"), paths),
+             _grid(("measurement", "value"), other)]
+    if goals:
+        parts.append(_grid(("target (issue #5)", "measured", "goal", "verdict"), goals))
+    return "\n\n".join(parts)
