@@ -94,6 +94,18 @@ def run_cached(strategy, config: str, overrides: dict | None = None, record: boo
     return _RUN_CACHE[key]
 
 
+@pytest.fixture(scope="session", autouse=True)
+def throughput_record(tmp_path_factory):
+    """The sweeps of the suite record their throughput here, not in the user's cache
+    (``cost.record_path``): a test's tiny grid would mislead the next real estimate."""
+    from uavwind import cost
+
+    path = tmp_path_factory.mktemp("cache") / cost.RECORD
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(cost, "record_path", lambda: path)
+        yield path
+
+
 @pytest.fixture(scope="session", name="CONFIGS")
 def configs_fixture() -> Path:
     """repo/configs."""

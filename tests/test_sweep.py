@@ -261,3 +261,152 @@ def test_existing_or_unwritable_output_is_refused(tmp_path, capsys):
     blocker.write_text("x")
     assert main(["sweep", str(QUICK), "--out", str(blocker / "sub"), "--quiet"]) == 2
     assert "not writable" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- cost, told before it is spent
+
+COST = {
+    "simulation.duration_s": 40.0,
+    "simulation.dt_s": 0.02,
+    "sweep.strategies": ["reference", "airspeed", "airspeed+heading"],
+    "sweep.headings_deg": [0.0, 90.0, 180.0, 270.0],
+    "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-3, 1e-2, 5e-2],
+    "sweep.seeds": 2,
+    "sweep.values_per_chunk": 2,
+}
+# By hand: 3 strategies x 3 frequencies x 2 seeds x 4 headings; 40 s / 0.02 s steps; the 3
+# frequencies in blocks of 2 make 2 chunks.
+COST_FLIGHTS, COST_STEPS, COST_CHUNKS = 3 * 3 * 2 * 4, 2000, 2
+
+
+def _sets(overrides):
+    import json as _json
+
+    return sum((["--set", f"{k}={_json.dumps(v)}"] for k, v in overrides.items()), [])
+
+
+@pytest.fixture
+def fresh_record(tmp_path, monkeypatch):
+    """An empty throughput record (``cost.record_path``) for this test alone."""
+    from uavwind import cost
+
+    path = tmp_path / "cache" / cost.RECORD
+    monkeypatch.setattr(cost, "record_path", lambda: path)
+    return path
+
+
+def _no_flights(monkeypatch):
+    """Make any compile or flight of a sweep fail the test."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("a dry run compiled or flew")
+
+    monkeypatch.setattr(montecarlo, "_executable", refuse)
+    monkeypatch.setattr(montecarlo, "run_chunk", refuse)
+    monkeypatch.setattr(api, "sweep", refuse)
+
+
+def test_dry_run_prints_the_work_and_compiles_and_writes_nothing(tmp_path, capsys, monkeypatch, fresh_record):
+    _no_flights(monkeypatch)
+    out = tmp_path / "out"
+    assert main(["sweep", str(QUICK), "--out", str(out), "--dry-run"] + _sets(COST)) == 0
+    text = capsys.readouterr().out
+    assert f"{COST_FLIGHTS} flights (3 strategies x 3 frequencies x 2 seeds x 4 headings)" in text
+    assert f"x {COST_STEPS:,} steps = {COST_FLIGHTS * COST_STEPS:.3g}".replace("e+0", "e") in text
+    assert f"in {COST_CHUNKS} chunks" in text
+    # Nothing measured on this (fake) machine: the default throughput, and it says so.
+    assert "rough estimate" in text and "default" in text
+    assert not out.exists() and not fresh_record.exists() and not fresh_record.parent.exists()
+
+
+def test_sweep_of_a_config_without_its_own_sweep_table_names_the_default_grid(tmp_path, capsys, monkeypatch, fresh_record):
+    import tomllib
+
+    _no_flights(monkeypatch)
+    monkeypatch.chdir(tmp_path)  # the default --out, results/shear, would be here
+    assert main(["sweep", str(CONFIGS / "shear.toml"), "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    # The grid of scaneagle.toml, counted from the file itself.
+    base = tomllib.loads((CONFIGS / "scaneagle.toml").read_text())
+    sw, sim = base["sweep"], base["simulation"]
+    freq = sw["axes"]["wind.sinusoidal.frequency_rad_per_ft"]
+    n_freq = len(set(np.round(np.logspace(math.log10(freq["min"]), math.log10(freq["max"]), freq["count"]), 15))
+                     | set(freq["include"]))
+    h = sw["headings_deg"]
+    flights = len(sw["strategies"]) * n_freq * sw["seeds"] * round((h["stop"] - h["start"]) / h["step"])
+    assert "has no [sweep] table of its own" in text and "default grid" in text and "scaneagle.toml" in text
+    assert f"{flights:,} flights" in text and f"{round(sim['duration_s'] / sim['dt_s']):,} steps" in text
+    assert f"in {n_freq} chunks" in text
+    # Its sinusoid-frequency axis does nothing under the linear wind: said, not silently repeated.
+    assert "changes no parameter" in text
+    assert not (tmp_path / "results").exists()
+
+
+def test_sweep_prints_its_cost_before_the_first_compile_and_records_its_throughput(small_sweep, capsys, monkeypatch, fresh_record):
+    import sys
+
+    from uavwind import cost
+
+    compile_calls = montecarlo._executable
+
+    def marked(*args, **kwargs):
+        print("COMPILE", file=sys.stderr)
+        return compile_calls(*args, **kwargs)
+
+    monkeypatch.setattr(montecarlo, "_executable", marked)
+    api.sweep(QUICK, SMALL, progress="lines")  # the small_sweep grid: its programs are compiled already
+    err = capsys.readouterr().err
+    assert "work: 16 flights" in err and err.index("work: 16 flights") < err.index("compiling") < err.index("COMPILE")
+    # 2 chunks computed: the second measures the throughput, recorded per chunk size (8 flights).
+    (entry,) = json_load(fresh_record)[cost.machine_key(len(montecarlo.devices()), "float64")]
+    assert entry["chunk_flights"] == 8 and entry["rate"] > 0 and entry["compile_s"] >= 0
+    # The next estimate of a grid with comparable chunks starts from it.
+    est = api.estimate(QUICK, SMALL)
+    assert not est.rough and "measured by an earlier sweep" in est.source
+    assert est.seconds == pytest.approx(entry["compile_s"] + 16 * 2000 / entry["rate"])
+
+
+def json_load(path):
+    import json as _json
+
+    return _json.loads(path.read_text())
+
+
+def test_estimate_uses_only_comparable_measurements_and_a_resumed_directory_first(fresh_record):
+    import uavwind
+    from uavwind import cost
+
+    key = cost.machine_key(len(montecarlo.devices()), "float64")
+    chunk_flights = 3 * 2 * 2 * 4  # strategies x (frequencies per chunk) x seeds x headings
+    cost.record(key, rate=1e3, compile_s=5.0, chunk_flights=chunk_flights * 5, config="x")  # too far from 48
+    assert uavwind.estimate(QUICK, COST).rough
+    cost.record(key, rate=2e5, compile_s=7.0, chunk_flights=chunk_flights * 2, config="y")
+    est = uavwind.estimate(QUICK, COST)
+    assert (est.flights, est.trajectory_steps, est.chunks) == (COST_FLIGHTS, COST_FLIGHTS * COST_STEPS, COST_CHUNKS)
+    assert not est.rough and "chunks of 96 flights" in est.source
+    assert est.seconds == pytest.approx(7.0 + COST_FLIGHTS * COST_STEPS / 2e5)
+    # A resumed directory: its finished chunk is not counted and its own time measures the rest.
+    plan = montecarlo.plan(config.load(QUICK, COST))
+    manifest = {"chunks": {"0": {}}, "wall_time_s": 12.0}
+    est = cost.estimate(plan, devices=2, done={0}, manifest=manifest)
+    first = chunk_flights * COST_STEPS
+    assert est.chunks_to_run == 1 and est.steps_to_run == COST_FLIGHTS * COST_STEPS - first
+    assert est.seconds == pytest.approx(est.steps_to_run / (first / 12.0)) and "this directory" in est.source
+
+
+def test_progress_shows_the_compile_and_takes_the_eta_from_the_chunks_after_it(capsys):
+    now = [100.0]
+    bar = api._Progress(10, "lines", clock=lambda: now[0])
+    assert "compiling" in capsys.readouterr().err
+    now[0] = 160.0  # first chunk: 58 s compile + 2 s of flights
+    bar.update("a", steps=1000)
+    assert "ETA after the next chunk" in capsys.readouterr().err
+    for t in (162.0, 164.0):
+        now[0] = t
+        bar.update("b", steps=1000)
+    # (164 - 160) s / 2 chunks x 7 left, not 64 s / 3 x 7 = 149 s
+    assert capsys.readouterr().err.strip().endswith("ETA 14.0 s")
+    assert bar.measured() == pytest.approx((500.0, 58.0))  # 2000 steps in 4 s; 60 s - 1000 / 500
+    with_estimate = api._Progress(10, "quiet", chunk_s=3.0, clock=lambda: now[0])
+    now[0] = 200.0
+    with_estimate.update("a")
+    assert with_estimate.eta() == pytest.approx(27.0)  # the estimate's 3 s per chunk x 9 left

@@ -11,11 +11,11 @@ entry point calls it.
 
 __version__ = "0.1.0"
 
-from .api import problem, simulate, sweep
+from .api import estimate, problem, simulate, sweep
 from .config import Config, ConfigError, load
 from .results import SimulationResult
 from .store import open_sweep
 from .runtime import RuntimeSettings, SetupError, setup
 
-__all__ = ["Config", "ConfigError", "RuntimeSettings", "SetupError", "SimulationResult", "load", "open_sweep", "problem",
+__all__ = ["Config", "ConfigError", "RuntimeSettings", "SetupError", "SimulationResult", "estimate", "load", "open_sweep", "problem",
            "setup", "simulate", "sweep", "__version__"]

@@ -112,31 +112,123 @@ def _result(prob: Problem, summary, records) -> SimulationResult:
 
 
 class _Progress:
-    """A tqdm bar on a terminal, one line per chunk otherwise, nothing when quiet."""
+    """A tqdm bar on a terminal, one line per chunk otherwise, nothing when quiet.
 
-    def __init__(self, total: int, mode: str):
-        self.total, self.mode, self.start, self.done = total, mode, time.time(), 0
+    The first chunk holds the compile: it shows as "compiling" while it runs, and the ETA
+    comes from the chunks after it (after the first chunk alone, from ``chunk_s``, the
+    estimate's seconds per chunk, if given), so the compile does not inflate it.
+
+    Args:
+        total: chunks to compute.
+        mode: "auto", "bar", "lines" or "quiet".
+        chunk_s: estimated seconds of one chunk without compile, or ``None``.
+        clock: seconds now (``time.monotonic``; a fake one in tests).
+    """
+
+    def __init__(self, total: int, mode: str, chunk_s: float | None = None, clock=time.monotonic):
+        self.total, self.mode, self.chunk_s, self.clock = total, mode, chunk_s, clock
+        self.start = self.last = clock()
+        self.done, self.first_s, self.first_steps, self.later_steps = 0, 0.0, 0, 0
         self.bar = None
         if mode == "auto":
             self.mode = "bar" if sys.stderr.isatty() else "lines"
         if self.mode == "bar":
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, unit="chunk", desc="sweep", file=sys.stderr)
+            # tqdm's own rate and remaining time would count the compile: our ETA is in the postfix.
+            self.bar = tqdm(total=total, unit="chunk", desc="sweep", file=sys.stderr,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
+            self.bar.set_postfix_str("compiling, then the first chunk")
+        elif self.mode == "lines" and total:
+            print(f"compiling (the first of {total} chunks holds the compile)", file=sys.stderr, flush=True)
 
-    def update(self, label: str):
+    def eta(self) -> float | None:
+        """Seconds left, from the chunks after the first; ``None`` while not known."""
+        left = self.total - self.done
+        if self.done >= 2:
+            return (self.last - self.start - self.first_s) / (self.done - 1) * left
+        if self.done == 1 and self.chunk_s is not None:
+            return self.chunk_s * left
+        return None
+
+    def update(self, label: str, steps: int = 0):
+        """One chunk of ``steps`` trajectory-steps finished."""
+        self.last = self.clock()
         self.done += 1
+        if self.done == 1:
+            self.first_s, self.first_steps = self.last - self.start, steps
+        else:
+            self.later_steps += steps
+        eta = self.eta()
+        eta_text = "ETA after the next chunk" if eta is None else f"ETA {eta:.1f} s"
         if self.bar is not None:
-            self.bar.set_postfix_str(label)
+            self.bar.set_postfix_str(f"{label}; {eta_text}")
             self.bar.update(1)
         elif self.mode == "lines":
-            elapsed = time.time() - self.start
-            eta = elapsed / self.done * (self.total - self.done)
-            print(f"chunk {self.done}/{self.total} ({label}): {elapsed:.1f} s elapsed, ETA {eta:.1f} s", file=sys.stderr, flush=True)
+            compiled = " (compile included)" if self.done == 1 else ""
+            print(f"chunk {self.done}/{self.total} ({label}): {self.last - self.start:.1f} s elapsed{compiled}, {eta_text}",
+                  file=sys.stderr, flush=True)
+
+    def measured(self) -> tuple[float, float] | None:
+        """``(trajectory-steps/s after the first chunk, compile s)``, or ``None`` (``cost.measured``)."""
+        from . import cost
+
+        if self.done < 2:
+            return None
+        return cost.measured(self.first_s, self.first_steps, self.last - self.start - self.first_s, self.later_steps)
 
     def close(self):
         if self.bar is not None:
             self.bar.close()
+
+
+def estimate(config, overrides: Mapping[str, Any] | None = None, *, out=None, resume: bool = False,
+             devices: int | None = None, **sections):
+    """What ``sweep`` with these arguments would compute, and how long it should take;
+    nothing is compiled, simulated or written.
+
+    Args:
+        config, overrides, **sections: as for ``sweep``.
+        out, resume: with ``resume=True``, the results directory whose finished chunks
+            are not counted (its manifest also measures the throughput).
+        devices: as for ``sweep``.
+
+    Returns:
+        ``cost.Estimate``: ``flights``, ``trajectory_steps``, ``chunks``, ``seconds``,
+        ``source`` (where the throughput comes from), ``describe()`` (the printed lines).
+    """
+    from . import montecarlo
+    from . import store as store_mod
+
+    cfg = config_mod.load(config, overrides, **sections)
+    runtime.setup()
+    plan = montecarlo.plan(cfg)
+    if resume and out is None:
+        raise config_mod.ConfigError("resume=True needs out=DIR, the results directory to finish")
+    if resume:  # the checks of a real resume (read only): its manifest must be of this config
+        store_mod.prepare(out, plan, resume=True)
+    return _estimate(plan, config, {**(overrides or {}), **sections}, out if resume else None, devices)
+
+
+def _estimate(plan, config, overrides: Mapping, resume_dir, devices, backend: str = "local"):
+    """The ``cost.Estimate`` of a plan, with a note where the grid is not the config file's own."""
+    from . import cost, montecarlo
+    from . import store as store_mod
+
+    notes = []
+    if isinstance(config, (str, Path)):
+        origin = config_mod.section_origin(config, "sweep")
+        if origin is not None and origin != Path(config).resolve():
+            changed = any(k.startswith("sweep") for k in overrides)
+            default = "the default grid, " if origin.parent == config_mod.CONFIG_DIR.resolve() and not changed else ""
+            notes.append(f"{config} has no [sweep] table of its own: it runs {default}the [sweep] of {origin.name}"
+                         + (" with the overrides given" if changed else ""))
+    n_devices = len(montecarlo.devices(devices))
+    if backend != "local":
+        notes.append(f"note: the time is estimated for {n_devices} local devices; the Dask workers' speed is not known here")
+    manifest = store_mod.read_manifest(resume_dir) if resume_dir is not None and Path(resume_dir).is_dir() else None
+    done = {int(i) for i in manifest["chunks"]} if manifest else set()
+    return cost.estimate(plan, devices=n_devices, done=done, manifest=manifest, notes=notes)
 
 
 def sweep(
@@ -197,6 +289,10 @@ def sweep(
     if backend == "dask":
         backends.import_distributed()
     path = store_mod.prepare(out, plan, overwrite=overwrite, resume=resume) if out is not None else None
+    # The cost before any compile (``estimate``): a config's default grid can take hours.
+    est = _estimate(plan, config, {**(overrides or {}), **sections}, path if resume else None, devices, backend)
+    if progress != "quiet":
+        print(est.describe(), file=sys.stderr, flush=True)
     # The backend is made ready (a cluster reached or started) before the results directory
     # is touched, so an unreachable scheduler never costs the results of an earlier run.
     with backend_context(devices=devices, **backend_options) as run_chunks, \
@@ -209,7 +305,7 @@ def sweep(
         earlier = store.previous_wall_time_s if store is not None else 0.0
         todo = [c for c in plan.chunks if store is None or c.index not in store.done]
         computed = []
-        bar = _Progress(len(todo), progress)
+        bar = _Progress(len(todo), progress, chunk_s=est.chunk_seconds)
         if store is not None and store.recomputed and bar.mode != "quiet":
             print(f"chunks {store.recomputed} failed their checksum; recomputing them", file=sys.stderr)
         try:
@@ -225,9 +321,15 @@ def sweep(
                     f"{d} {_short(template[d].values[s[0]])}" + (f"..{_short(template[d].values[s[1] - 1])}" if s[1] - s[0] > 1 else "")
                     for d, s in chunk.slices.items()
                 )
-                bar.update(label)
+                bar.update(label, plan.chunk_trajectory_steps(chunk))
         finally:
             bar.close()
+    rate = bar.measured()
+    if rate is not None and backend == "local":  # the next estimate on this machine starts from it
+        from . import cost
+
+        cost.record(cost.machine_key(len(montecarlo.devices(devices)), cfg["simulation"]["dtype"]), *rate,
+                    chunk_flights=plan.chunk_flights, config=cfg.source)
     wall = earlier + time.time() - start  # every call on this directory, when resumed
     template.attrs.update({"wall_time_s": wall, "backend": backend, "computed_chunks": json.dumps(sorted(computed))})
     template.attrs["devices"] = len(montecarlo.devices(devices)) if backend == "local" else "per worker"

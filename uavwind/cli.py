@@ -71,6 +71,9 @@ def _cmd_sweep(args):
     from . import api
 
     out = args.out or str(Path("results") / Path(args.config).stem)
+    if args.dry_run:
+        print(api.estimate(args.config, _overrides(args.set), out=out, resume=args.resume, devices=args.devices).describe())
+        return 0
     progress = "quiet" if args.quiet else "auto"
     ds = api.sweep(args.config, _overrides(args.set), out=out, overwrite=args.overwrite, resume=args.resume,
                    backend=args.backend, scheduler=args.scheduler, workers=args.workers, progress=progress, devices=args.devices)
@@ -134,6 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --backend dask: a running scheduler (default: start a LocalCluster, one worker per core)")
     w.add_argument("--workers", type=int, metavar="N", help="with --backend dask and no --scheduler: LocalCluster workers")
     w.add_argument("--quiet", action="store_true", help="print nothing")
+    w.add_argument("--dry-run", action="store_true",
+                   help="print the work (flights, trajectory-steps, chunks) and the estimated time, then exit")
     w.add_argument("--devices", type=int, metavar="N", help="use at most N CPU devices (default: one per core)")
     w.set_defaults(func=_cmd_sweep)
 

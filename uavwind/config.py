@@ -409,6 +409,32 @@ def _resolve_extends(raw: dict, base_dir: Path, source: str, seen: tuple = ()) -
     return _merge(_read(path.resolve(), seen), raw)
 
 
+def section_origin(path: "str | Path", section: str) -> Path | None:
+    """The file of ``path``'s ``extends`` chain whose ``[section]`` table the config uses:
+    ``path`` itself if it has one, else the nearest file it extends that has one (its
+    parents' keys fill in what a file leaves out); ``None`` if no file has it.  For a
+    config that ``load`` accepted."""
+    path = Path(path).resolve()
+    for _ in range(100):  # load refuses cycles; this bound only guards the loop
+        raw = _read_raw(path)
+        if section in raw:
+            return path
+        parent = raw.get("extends")
+        if not isinstance(parent, str):
+            return None
+        candidates = [path.parent / parent, CONFIG_DIR / parent]
+        path = next((c for c in candidates if c.exists()), candidates[0]).resolve()
+    return None
+
+
+def _read_raw(path: Path) -> dict:
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError):
+        return {}
+
+
 def validate(raw: Mapping[str, Any], source: str = "<dict>") -> Config:
     """Check a fully resolved nested dict against ``schema()``; returns a ``Config``.
 

@@ -107,6 +107,20 @@ class Plan:
     def trajectories(self) -> int:
         return int(np.prod(self.shape))
 
+    @property
+    def trajectory_steps(self) -> int:
+        """RK4 steps of every flight of the grid together (the unit of throughput)."""
+        return self.trajectories * self.problem.schedule.steps
+
+    @property
+    def chunk_flights(self) -> int:
+        """Trajectories of the largest chunk (the batch one compiled program flies)."""
+        return max(int(np.prod(self.chunk_shape(c))) for c in self.chunks)
+
+    def chunk_trajectory_steps(self, chunk: Chunk) -> int:
+        """RK4 steps of every flight of one chunk together."""
+        return int(np.prod(self.chunk_shape(chunk))) * self.problem.schedule.steps
+
     def chunk_shape(self, chunk: Chunk) -> tuple:
         return tuple(
             (chunk.slices[d][1] - chunk.slices[d][0]) if d in chunk.slices else n for d, n in zip(self.dims, self.shape)
