@@ -112,3 +112,79 @@ def test_usage_errors_exit_2(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["fly", str(CONFIGS / "nowind.toml")])
     assert e.value.code == 2
+
+
+PLOT_FLIGHT = ["simulate", str(CONFIGS / "nowind.toml"), "--set", "simulation.duration_s=100",
+               "--set", "simulation.initial_airspeed_offset_fts=3"]  # the flight of test_plot_writes_png
+
+
+@pytest.mark.parametrize("where", ["no/such/dir/x.png", "a_file/x.png"])
+def test_unwritable_plot_path_prints_the_flight_then_exits_2(tmp_path, capsys, where):
+    (tmp_path / "a_file").write_text("in the way")
+    path = tmp_path / where
+    rc = cli.main(PLOT_FLIGHT + ["--plot", str(path)])
+    out, err = capsys.readouterr()
+    assert rc == 2
+    assert "mean power" in out and "final airspeed" in out  # the finished flight is kept
+    assert str(path) in err and "cannot write the figure" in err and err.count("\n") == 1
+    rc = cli.main(PLOT_FLIGHT + ["--json", "--plot", str(path)])
+    out, err = capsys.readouterr()
+    assert rc == 2 and json.loads(out)["mean_power"] is not None and "cannot write the figure" in err
+
+
+def test_plot_format_matplotlib_cannot_write_is_refused_before_the_flight(tmp_path, capsys):
+    rc = cli.main(PLOT_FLIGHT + ["--plot", str(tmp_path / "x.xyz")])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and ".xyz" in err and ".png" in err and ".pdf" in err
+    assert not (tmp_path / "x.xyz").exists()
+
+
+def _strict(constant):
+    raise ValueError(f"{constant} is not JSON")
+
+
+def test_json_of_a_nonfinite_flight_is_strict_json(capsys):
+    rc = cli.main(["simulate", str(CONFIGS / "shear.toml"), "--set", "simulation.duration_s=100",
+                   "--set", "wind.linear.rate_fts2=[1e6, 0.0, 0.0]", "--json"])  # the flight of the test above
+    out, _ = capsys.readouterr()
+    assert rc == 1
+    d = json.loads(out, parse_constant=_strict)  # NaN, Infinity, -Infinity: refused
+    assert d["health"]["nonfinite_steps"] > 0
+    # what went non-finite reads null wherever it is (final state, work)
+    assert d["final_state"]["airspeed_fts"] is None and None in d["work"].values()
+
+
+def _calm(sim):
+    return sim("nowind.toml", {"simulation.duration_s": 100.0})
+
+
+def test_summary_wraps_the_heading_and_never_prints_minus_zero(sim):
+    import dataclasses
+
+    r = _calm(sim)
+    fs = r.final_state
+    cases = [(-90.0, "heading 270.0 deg"), (725.0, "heading 5.0 deg"), (359.97, "heading 0.0 deg"), (-1e-9, "heading 0.0 deg")]
+    for heading, text in cases:
+        s = dataclasses.replace(r, final_state={**fs, "heading_deg": heading}).summary()
+        assert text in s, (heading, s)
+    # 1e-6 below the trim power and 0.2 ft lower: both round to zero, printed as +0.00 % and +0 ft
+    s = dataclasses.replace(r, mean_power=r.trim_power * (1 - 1e-6), final_state={**fs, "h_ft": -0.2}).summary()
+    assert "+0.00 % against the no-wind trim power" in s and "-0.00" not in s
+    assert "altitude change +0 ft" in s and "-0 ft" not in s
+    s = dataclasses.replace(r, mean_power=r.trim_power * (1 - 1e-3)).summary()
+    assert "-0.10 % against" in s  # a real sign stays
+
+
+def test_simulation_result_repr_is_short_and_the_config_stays_an_attribute(sim):
+    import dataclasses
+
+    r = _calm(sim)
+    text = repr(r)
+    assert len(text) < 200 and "'reference'" in text and "valid" in text and "limits active: 0" in text
+    assert f"mean_power={r.mean_power:.6g}" in text and f"energy_corrected_power={r.energy_corrected_power:.6g}" in text
+    assert "aircraft" not in text and "versions" not in text  # nothing of the config or the versions dumped
+    assert r.config["simulation"]["duration_s"] == 100.0
+    health = {**r.health, "nonfinite_steps": 7, "bound_fraction": {**r.health["bound_fraction"], "bank": 0.5}}
+    bad = dataclasses.replace(r, mean_power=None, energy_corrected_power=None, health=health)
+    text = repr(bad)
+    assert "mean_power=None" in text and "non-finite (7 steps)" in text and "limits active: 1" in text

@@ -117,6 +117,24 @@ def test_invalid_toml(tmp_path, capsys):
     assert "broken.toml" in err and "not valid TOML" in err and "line 2" in err
 
 
+def test_directory_unreadable_or_binary_config_is_one_message(tmp_path, capsys, monkeypatch):
+    rc, out, err = _run_cli(capsys, tmp_path)  # a directory
+    assert rc == 2 and out == "" and str(tmp_path) in err and "is a directory" in err
+    assert err.count("\n") == 1  # one line, no traceback
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe[aircraft]\n")
+    rc, out, err = _run_cli(capsys, binary)
+    assert rc == 2 and "binary.toml" in err and "not valid TOML" in err and "UTF-8" in err
+    unreadable = _write(tmp_path, "locked.toml", "")
+
+    def denied(path, *args, **kwargs):  # a file of another user (chmod does not bind root, who runs CI)
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(config, "open", denied, raising=False)
+    rc, out, err = _run_cli(capsys, unreadable)
+    assert rc == 2 and "locked.toml" in err and "cannot read" in err and "Permission denied" in err
+
+
 def test_extends_cycle(tmp_path, capsys):
     a = tmp_path / "a.toml"
     b = tmp_path / "b.toml"

@@ -252,3 +252,60 @@ def test_sigkill_then_resume_is_identical_and_recomputes_only_missing_chunks(ref
     assert sorted(json.loads(ds.attrs["computed_chunks"])) == sorted(set(range(CHUNKS)) - done)
     assert_identical(ds, reference[0])
     assert_identical(open_sweep(out), reference[0])
+
+
+def _unfinished(tmp_path):
+    """A results directory as a sweep leaves it before its first commit (no simulation)."""
+    from uavwind import config, dataset, montecarlo
+
+    # a frequency axis drawn on a log scale (max / min >= 100), where an empty panel used to fail
+    log_axis = {"sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-4, 1e-3, 1e-2, 1e-1]}
+    plan = montecarlo.plan(config.load(QUICK, {**FAULT, **log_axis}))
+    out = tmp_path / "unfinished"
+    out.mkdir()
+    s = store.open_store(out, plan, dataset.sweep_template(plan), resume=False)
+    return plan, out, s
+
+
+def test_plot_of_a_sweep_without_a_finished_chunk_exits_2(tmp_path, capsys):
+    _, out, _ = _unfinished(tmp_path)
+    assert main(["plot", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err and "no chunk" in err and "--resume" in err and err.count("\n") == 1
+
+
+def test_figures_of_a_sweep_in_which_every_flight_went_nonfinite(tmp_path, capsys):
+    """Every chunk finished, every value missing (each flight non-finite): every figure is drawn."""
+    from uavwind import dataset
+    from uavwind.results import TRAJECTORY_NPZ
+
+    plan, out, s = _unfinished(tmp_path)
+    template = dataset.sweep_template(plan)  # every variable at its fill value
+    for chunk in plan.chunks:
+        region = dataset.chunk_region(plan, chunk)
+        part = dataset.chunk_dataset(plan, chunk, {n: template[n].isel(region).values for n in template.data_vars})
+        s.write_chunk(chunk, part, 0.0)
+    names = ("time_s x_ft y_ft h_ft airspeed_fts heading_deg power power_hp lift_coefficient bank_deg "
+             "airspeed_command_fts heading_command_deg wind_x_fts wind_y_fts").split()
+    meta = {"strategy": "airspeed+heading", "seed": 0, "wind.sinusoidal.frequency_rad_per_ft": 0.05,
+            "simulation.heading_deg": 0.0, "wind": "sinusoidal", "mean_power": None}
+    np.savez_compressed(out / TRAJECTORY_NPZ, meta=np.array(json.dumps(meta)),
+                        **{n: np.arange(20.0) if n == "time_s" else np.full(20, np.nan) for n in names})
+    assert np.isnan(open_sweep(out)["mean_power"]).all() and open_sweep(out).attrs["complete"] == 1
+    assert main(["plot", str(out)]) == 0
+    for stem in ("benefit_vs_frequency", "benefit_vs_heading", "trajectory"):
+        assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", stem
+
+
+def test_dataset_config_is_available_parsed(tmp_path):
+    import uavwind
+    from uavwind import dataset
+    from uavwind.results import versions
+
+    plan, out, _ = _unfinished(tmp_path)
+    for ds in (dataset.sweep_template(plan), open_sweep(out)):
+        assert ds.uavwind.config == uavwind.sweep_config(ds) == plan.config.to_dict()
+        assert ds.uavwind.config["sweep"]["seeds"] == FAULT["sweep.seeds"]
+        assert ds.uavwind.versions == uavwind.sweep_versions(ds) == versions()
+    with pytest.raises(KeyError, match="not a uavwind sweep dataset"):
+        xr.Dataset().uavwind.config

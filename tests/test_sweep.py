@@ -7,6 +7,7 @@ swept once per module; every assertion compares it with independent computations
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -261,3 +262,19 @@ def test_existing_or_unwritable_output_is_refused(tmp_path, capsys):
     blocker.write_text("x")
     assert main(["sweep", str(QUICK), "--out", str(blocker / "sub"), "--quiet"]) == 2
     assert "not writable" in capsys.readouterr().err
+
+
+def test_sweep_in_which_every_flight_went_nonfinite_keeps_what_it_computed(tmp_path, capsys):
+    out = tmp_path / "blown"
+    # SMALL's grid and flights (its compiled chunks), in a wind of a million ft/s: nothing stays finite
+    sets = [f"{k}={json.dumps(v)}" for k, v in {**SMALL, "wind.sinusoidal.mean_speed_fts": [1e6, 1e6]}.items()]
+    rc = main(["sweep", str(QUICK), "--out", str(out)] + sum((["--set", s] for s in sets), []))
+    captured = capsys.readouterr()
+    assert rc == 1 and "every flight went non-finite" in captured.err and "Traceback" not in captured.err
+    assert "16 non-finite" in captured.out
+    ds = open_sweep(out)
+    assert ds.attrs["complete"] == 1 and (ds["nonfinite_steps"] > 0).all() and np.isnan(ds["mean_power"]).all()
+    table = (out / SUMMARY_CSV).read_text()
+    assert "benefit_mean" in table and len(table.splitlines()) > 1
+    for stem in ("benefit_vs_frequency", "benefit_vs_heading", "trajectory"):
+        assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", stem

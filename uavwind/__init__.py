@@ -13,9 +13,10 @@ __version__ = "0.1.0"
 
 from .api import problem, simulate, sweep
 from .config import Config, ConfigError, load
+from .dataset import SweepAccessor, sweep_config, sweep_versions
 from .results import SimulationResult
 from .store import open_sweep
 from .runtime import RuntimeSettings, SetupError, setup
 
-__all__ = ["Config", "ConfigError", "RuntimeSettings", "SetupError", "SimulationResult", "load", "open_sweep", "problem",
-           "setup", "simulate", "sweep", "__version__"]
+__all__ = ["Config", "ConfigError", "RuntimeSettings", "SetupError", "SimulationResult", "SweepAccessor", "load", "open_sweep",
+           "problem", "setup", "simulate", "sweep", "sweep_config", "sweep_versions", "__version__"]

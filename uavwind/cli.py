@@ -27,14 +27,20 @@ def _overrides(pairs):
 def _cmd_simulate(args):
     from . import api, plots
 
-    result = api.simulate(args.config, _overrides(args.set), record=args.plot is not None)
     if args.plot:
-        plots.trajectory_figure(result, args.plot)
-    if args.json:
-        print(result.to_json())
-    else:
-        print(result.summary())
-        if args.plot:
+        plots.check_figure_path(args.plot)  # a format matplotlib cannot write: refused before the flight
+    result = api.simulate(args.config, _overrides(args.set), record=args.plot is not None)
+    # The flight first: a figure that cannot be written never costs the computed result.
+    print(result.to_json() if args.json else result.summary())
+    if args.plot:
+        from .store import OutputError
+
+        try:
+            plots.trajectory_figure(result, args.plot)
+        except OSError as e:
+            raise OutputError(f"--plot {args.plot}: cannot write the figure ({e.strerror or e}); "
+                              "the flight is printed above") from None
+        if not args.json:
             print(f"figure: {args.plot}")
     return 0 if result.valid else 1
 
@@ -74,8 +80,8 @@ def _cmd_sweep(args):
     progress = "quiet" if args.quiet else "auto"
     ds = api.sweep(args.config, _overrides(args.set), out=out, overwrite=args.overwrite, resume=args.resume,
                    backend=args.backend, scheduler=args.scheduler, workers=args.workers, progress=progress, devices=args.devices)
+    n_bad = int((ds["nonfinite_steps"] > 0).sum())
     if not args.quiet:
-        n_bad = int((ds["nonfinite_steps"] > 0).sum())
         n_done = len(json.loads(ds.attrs["computed_chunks"]))
         where = f"on {ds.attrs['devices']} devices" if args.backend == "local" else "on Dask"
         print(
@@ -83,16 +89,23 @@ def _cmd_sweep(args):
             f" {ds.attrs['wall_time_s']:.1f} s wall time in all runs {where} ({n_bad} non-finite, excluded by the paired rule);"
             f" results in {out}/ (results.zarr, summary.csv, figures/)"
         )
+    if n_bad == ds["nonfinite_steps"].size:  # nothing to compare: a failed run, as a non-finite `simulate` is
+        print(f"uavwind: every flight went non-finite, so there is no benefit to report; what was computed is in {out}/",
+              file=sys.stderr)
+        return 1
     return 0
 
 
 def _cmd_plot(args):
     from .plots import sweep_figures
+    from .store import OutputError
 
     try:
         paths = sweep_figures(args.results)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
+    except OSError as e:  # figures/ cannot be created or written
+        raise OutputError(f"{args.results}: cannot write the figures ({e.strerror or e})") from None
     for p in paths:
         print(p)
     return 0

@@ -392,6 +392,12 @@ def _read(path: Path, seen: tuple = ()) -> dict:
             raw = tomllib.load(f)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a config file (a TOML file)") from None
+    except OSError as e:  # unreadable: permissions, a device, ...
+        raise ConfigError(f"{path}: cannot read the config file ({e.strerror or e})") from None
+    except UnicodeDecodeError:  # tomllib decodes the bytes itself
+        raise ConfigError(f"{path}: not valid TOML: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
     return _resolve_extends(raw, path.parent, str(path), seen + (path,))

@@ -5,6 +5,10 @@ heading), then each variable's own (``control``, ``event``); its data variables 
 rows of ``variables.VARIABLES``.  Every data variable and coordinate carries ``units`` and
 ``long_name`` (CF conventions, so xarray labels its plots).  It is the sweep's result in
 memory and, chunked like the work, ``results.zarr`` on disk (``store``).
+
+The attributes that hold JSON (the config, the versions) are read back parsed by
+``sweep_config`` and ``sweep_versions``, and on any dataset by the ``ds.uavwind``
+accessor (``SweepAccessor``), registered when this module is imported.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import xarray as xr
 
 from .aircraft import trim_power
 from .results import versions
@@ -24,8 +29,6 @@ def _cf(long_name: str, units: str) -> dict:
 
 def sweep_coords(plan) -> dict:
     """Every coordinate of a plan's dataset: ``{name: xarray.Variable}`` with its attributes."""
-    import xarray as xr
-
     values = {"strategy": list(plan.strategies), "seed": np.arange(plan.seeds),
               CONTROL_DIM: list(CONTROL_NAMES), EVENT_DIM: list(GUIDANCE_EVENT_NAMES)}
     coords = {name: xr.Variable(name, v, _cf(*LABELS[name])) for name, v in values.items()}
@@ -51,8 +54,6 @@ def sweep_attrs(plan) -> dict:
 
 def sweep_template(plan):
     """The plan's full dataset, every variable at its fill value (to be filled chunk by chunk)."""
-    import xarray as xr
-
     coords = sweep_coords(plan)
     data = {
         name: xr.Variable(plan.dims + v.dims, np.full(plan.shape + tuple(coords[d].size for d in v.dims), v.fill, v.dtype),
@@ -62,6 +63,42 @@ def sweep_template(plan):
     return xr.Dataset(data, coords=coords, attrs=sweep_attrs(plan))
 
 
+def _json_attr(ds, name: str):
+    try:
+        text = ds.attrs[name]
+    except KeyError:
+        raise KeyError(f"not a uavwind sweep dataset: its attrs have no {name!r}") from None
+    return json.loads(text)
+
+
+def sweep_config(ds) -> dict:
+    """The resolved config of a sweep dataset (``attrs["config"]``, a JSON string), as a
+    nested dict."""
+    return _json_attr(ds, "config")
+
+
+def sweep_versions(ds) -> dict:
+    """The package versions a sweep dataset was computed with (``attrs["versions"]``)."""
+    return _json_attr(ds, "versions")
+
+
+@xr.register_dataset_accessor("uavwind")
+class SweepAccessor:
+    """``ds.uavwind``: a sweep dataset's JSON attributes, parsed (``ds.uavwind.config``,
+    ``ds.uavwind.versions``); each read parses the attribute as it is now."""
+
+    def __init__(self, ds):
+        self._ds = ds
+
+    @property
+    def config(self) -> dict:
+        return sweep_config(self._ds)
+
+    @property
+    def versions(self) -> dict:
+        return sweep_versions(self._ds)
+
+
 def chunk_dataset(plan, chunk, arrays):
     """The region of one chunk as a Dataset (coordinates and attributes omitted: they are in
     the template).
@@ -69,8 +106,6 @@ def chunk_dataset(plan, chunk, arrays):
     Args:
         arrays: ``montecarlo.run_chunk``'s ``{name: array shaped like the chunk's block}``.
     """
-    import xarray as xr
-
     return xr.Dataset({name: (plan.dims + v.dims, arrays[name]) for name, v in VARIABLES.items()})
 
 

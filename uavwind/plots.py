@@ -11,6 +11,36 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def check_figure_path(path: str | Path) -> None:
+    """Raise ``ConfigError`` when matplotlib cannot write the format that ``path``'s suffix
+    names (no suffix: matplotlib's default, PNG)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from .config import ConfigError
+
+    formats = FigureCanvasAgg.get_supported_filetypes()
+    suffix = Path(path).suffix.lstrip(".").lower()
+    if suffix and suffix not in formats:
+        raise ConfigError(f"--plot {path}: matplotlib cannot write .{suffix} files; use one of "
+                          + ", ".join(f".{f}" for f in sorted(formats)))
+
+
+def _finite_range(values):
+    """(min, max) of the finite values, or ``None`` when there is none (a non-finite flight)."""
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    return (values.min(), values.max()) if values.size else None
+
+
+# The note of a benefit panel without a finite value.
+NO_BENEFIT = "no finite benefit: every flight here went non-finite or is not computed"
+
+
+def _no_data_note(ax, what=NO_BENEFIT):
+    ax.text(0.5, 0.6, what, transform=ax.transAxes, ha="center", va="center", fontsize=9, color="0.3",
+            bbox=dict(fc="white", ec="0.7"))
+
+
 def trajectory_figure(result, path: str | Path, arrows: int = 12):
     """Ground track with wind arrows, and V, Psi, P, C_L, mu against time [s].
 
@@ -33,8 +63,10 @@ def _trajectory_figure(tr, title, path, arrows=12):
     ax = fig.add_subplot(grid[:, 0])
     ax.plot(tr["x_ft"] / 1000, tr["y_ft"] / 1000, lw=1.2, color="C0", label="ground track")
     idx = np.linspace(0, len(t) - 1, arrows).astype(int)
-    speed = float(np.nanmax(np.hypot(tr["wind_x_fts"], tr["wind_y_fts"])))
-    if speed > 0:  # calm air: no arrows (matplotlib cannot scale zero-length ones)
+    wind = np.hypot(tr["wind_x_fts"], tr["wind_y_fts"])
+    idx = idx[np.isfinite(wind[idx] + tr["x_ft"][idx] + tr["y_ft"][idx])]  # a non-finite flight: where all is known
+    if idx.size and wind[idx].max() > 0:  # calm air: no arrows (matplotlib cannot scale zero-length ones)
+        speed = _finite_range(wind)[1]
         q = ax.quiver(
             tr["x_ft"][idx] / 1000, tr["y_ft"][idx] / 1000, tr["wind_x_fts"][idx], tr["wind_y_fts"][idx],
             color="C3", angles="uv", width=0.004, label="wind",
@@ -62,15 +94,19 @@ def _trajectory_figure(tr, title, path, arrows=12):
             a.legend(fontsize=7, loc="upper right")
         a.set_ylabel(label)
         a.ticklabel_format(axis="y", useOffset=False)
-        lo, hi = np.nanmin(tr[key]), np.nanmax(tr[key])
-        if hi - lo < 1e-6 * max(1.0, abs(hi)):  # a constant signal: show it flat, not its round-off
-            a.set_ylim(lo - 1.0, hi + 1.0)
+        span = _finite_range(tr[key])
+        if span is None:
+            _no_data_note(a, "non-finite")
+        elif span[1] - span[0] < 1e-6 * max(1.0, abs(span[1])):  # a constant signal: show it flat, not its round-off
+            a.set_ylim(span[0] - 1.0, span[1] + 1.0)
         a.grid(alpha=0.3)
         if i < len(panels) - 1:
             a.tick_params(labelbottom=False)
     a.set_xlabel("time [s]")
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
+    try:
+        fig.savefig(path, dpi=150)
+    finally:
+        plt.close(fig)
     return Path(path)
 
 
@@ -158,6 +194,11 @@ def benefit_figure(ds, path_stem):
                 ax.plot(x, 100 * r["mean"], label=name, lw=1.6, **style)
                 ax.fill_between(x, 100 * r["ci_low"], 100 * r["ci_high"], color=style["color"], alpha=0.15, lw=0)
             ax.axhline(0, color="k", lw=0.6)
+            empty = not np.isfinite(st["mean"].sel(strategy=names).values).any()
+            if empty:  # every flight non-finite (or not computed yet): say so, and give the axis its range
+                _no_data_note(ax)
+                if x_dim is not None and ds.sizes[x_dim] > 1:
+                    ax.set_xlim(np.min(ds[x_dim].values), np.max(ds[x_dim].values))
             if x_dim is None:
                 ax.set_xticks(range(len(names)), names, rotation=20, fontsize=8)
             else:
@@ -185,9 +226,12 @@ def benefit_heading_figure(ds, path_stem):
     ref = power.sel(strategy="reference")
     per = ((ref - power) / ref).mean("seed")
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
-    for i, name in enumerate(s for s in ds["strategy"].values if s != "reference"):
+    names = [s for s in ds["strategy"].values if s != "reference"]
+    for i, name in enumerate(names):
         ax.plot(sub["heading"].values, 100 * per.sel(strategy=name), label=name, lw=1.4, **_style(name, i))
     ax.axhline(0, color="k", lw=0.6)
+    if not np.isfinite(per.sel(strategy=names).values).any():
+        _no_data_note(ax)
     ax.set_xlabel("initial heading Ψ₀ [deg]")
     ax.set_ylabel("benefit against the in-wind reference [%]")
     ax.set_title("Benefit vs initial heading" + (f" at {note}" if note else ""), fontsize=10)
@@ -212,10 +256,13 @@ def sweep_figures(directory):
     import json
 
     from .results import TRAJECTORY_NPZ
-    from .store import open_sweep
+    from .store import OutputError, open_sweep
 
     directory = Path(directory)
     ds = open_sweep(directory)
+    if ds.attrs.get("finished_chunks") == 0:
+        raise OutputError(f"{directory}: no chunk of this sweep is finished, so there is nothing to plot; "
+                          "finish it with `uavwind sweep CONFIG --out DIR --resume`")
     figs = directory / "figures"
     figs.mkdir(exist_ok=True)
     x_dim = next((d for d in grid_axes(ds) if _numeric(ds, d)), None)

@@ -73,7 +73,18 @@ class SimulationResult:
         return d
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2)
+        """``to_dict()`` as JSON, every non-finite number (NaN, inf) as ``null``: strict JSON."""
+        return json.dumps(json_safe(self.to_dict()), indent=2, allow_nan=False)
+
+    def __repr__(self) -> str:
+        # Short: the config, versions and trajectory stay behind their attributes.
+        cfg, h = self.config, self.health
+        flag = "valid" if self.valid else f"non-finite ({h['nonfinite_steps']} steps)"
+        limits = sum(frac > 0 for kind in ("bound", "rate") for frac in h[f"{kind}_fraction"].values())
+        power = ", ".join(f"{name}={'None' if v is None else f'{v:.6g}'}" for name, v in
+                          (("mean_power", self.mean_power), ("energy_corrected_power", self.energy_corrected_power)))
+        return (f"<SimulationResult {cfg['guidance']['strategy']!r} in {cfg['wind']['model']!r} wind: {power}, "
+                f"{flag}, limits active: {limits}>")
 
     def summary(self) -> str:
         """A short human-readable account of the flight."""
@@ -91,15 +102,15 @@ class SimulationResult:
             rel = (self.mean_power - self.trim_power) / self.trim_power
             lines.append(
                 f"mean power {self.mean_power:.6f} (normalized) = {self.mean_power_hp:.4f} hp; "
-                f"{100 * rel:+.2f} % against the no-wind trim power {self.trim_power:.6f}"
+                f"{signed(100 * rel, 2)} % against the no-wind trim power {self.trim_power:.6f}"
             )
             lines.append(
                 f"energy-corrected mean power {self.energy_corrected_power:.6f} "
-                f"(altitude change {self.final_state['h_ft']:+.0f} ft)"
+                f"(altitude change {signed(self.final_state['h_ft'], 0)} ft)"
             )
         fs = self.final_state
         lines.append(
-            f"final airspeed {fs['airspeed_fts']:.2f} ft/s, heading {fs['heading_deg']:.1f} deg, "
+            f"final airspeed {fs['airspeed_fts']:.2f} ft/s, heading {wrap_degrees(fs['heading_deg'], 1):.1f} deg, "
             f"position ({fs['x_ft']:.0f}, {fs['y_ft']:.0f}, {fs['h_ft']:.0f}) ft"
         )
         active = [
@@ -120,6 +131,31 @@ class SimulationResult:
 def finite_or_none(x) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None
+
+
+def json_safe(obj):
+    """``obj`` (nested dicts, lists, numbers) with every non-finite float as ``None``."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, float):
+        return finite_or_none(obj)
+    return obj
+
+
+def signed(x: float, digits: int) -> str:
+    """``x`` with its sign and ``digits`` decimals; a value that rounds to zero is "+0.00",
+    never "-0.00"."""
+    text = f"{x:+.{digits}f}"
+    return f"{0.0:+.{digits}f}" if float(text) == 0 else text
+
+
+def wrap_degrees(deg: float, digits: int) -> float:
+    """An angle [deg] in [0, 360), such that it still is once printed with ``digits``
+    decimals (359.99 -> 0.0 with one decimal, not 360.0; -0.0 -> 0.0)."""
+    wrapped = round(deg % 360.0, digits)
+    return 0.0 if wrapped in (0.0, 360.0) else wrapped
 
 
 # The files of a sweep results directory (besides ``store.MANIFEST`` and figures/): the
