@@ -7,6 +7,7 @@ swept once per module; every assertion compares it with independent computations
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -410,3 +411,19 @@ def test_progress_shows_the_compile_and_takes_the_eta_from_the_chunks_after_it(c
     now[0] = 200.0
     with_estimate.update("a")
     assert with_estimate.eta() == pytest.approx(27.0)  # the estimate's 3 s per chunk x 9 left
+
+
+def test_sweep_in_which_every_flight_went_nonfinite_keeps_what_it_computed(tmp_path, capsys):
+    out = tmp_path / "blown"
+    # SMALL's grid and flights (its compiled chunks), in a wind of a million ft/s: nothing stays finite
+    sets = [f"{k}={json.dumps(v)}" for k, v in {**SMALL, "wind.sinusoidal.mean_speed_fts": [1e6, 1e6]}.items()]
+    rc = main(["sweep", str(QUICK), "--out", str(out)] + sum((["--set", s] for s in sets), []))
+    captured = capsys.readouterr()
+    assert rc == 1 and "every flight went non-finite" in captured.err and "Traceback" not in captured.err
+    assert "16 non-finite" in captured.out
+    ds = open_sweep(out)
+    assert ds.attrs["complete"] == 1 and (ds["nonfinite_steps"] > 0).all() and np.isnan(ds["mean_power"]).all()
+    table = (out / SUMMARY_CSV).read_text()
+    assert "benefit_pct" in table and len(table.splitlines()) > 1
+    for stem in ("benefit_vs_frequency", "benefit_vs_heading", "trajectory"):
+        assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", stem
