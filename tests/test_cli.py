@@ -188,3 +188,6 @@ def test_simulation_result_repr_is_short_and_the_config_stays_an_attribute(sim):
     bad = dataclasses.replace(r, mean_power=None, energy_corrected_power=None, health=health)
     text = repr(bad)
     assert "mean_power=None" in text and "non-finite (7 steps)" in text and "limits active: 1" in text
+    assert "ENVELOPE" not in text and "ENVELOPE" not in repr(r)
+    outside = dataclasses.replace(r, health={**r.health, "outside_envelope": True, "above_vmax_fraction": 0.1})
+    assert "OUTSIDE THE ENVELOPE" in repr(outside)

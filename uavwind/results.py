@@ -80,6 +80,7 @@ class SimulationResult:
         # Short: the config, versions and trajectory stay behind their attributes.
         cfg, h = self.config, self.health
         flag = "valid" if self.valid else f"non-finite ({h['nonfinite_steps']} steps)"
+        flag += ", OUTSIDE THE ENVELOPE" if h["outside_envelope"] else ""
         limits = sum(frac > 0 for kind in ("bound", "rate") for frac in h[f"{kind}_fraction"].values())
         power = ", ".join(f"{name}={'None' if v is None else f'{v:.6g}'}" for name, v in
                           (("mean_power", self.mean_power), ("energy_corrected_power", self.energy_corrected_power)))
