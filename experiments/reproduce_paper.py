@@ -117,9 +117,10 @@ def claims_and_tables(main_ds, uniform, heading):
 
 
 def level_section(runs):
-    """The level-flight model beside the 3-D one on the same grid."""
-    full, level = runs["3d", "main"], runs["level", "main"]
-    strategies = [s for s in full["strategy"].values if s != "reference"]
+    """The level-flight model beside the 3-D one on the same grid (without the 3-D sweeps
+    in ``runs``: the level model's claims and tables alone)."""
+    level = runs["level", "main"]
+    strategies = [s for s in level["strategy"].values if s != "reference"]
     lines = ["## Level flight: the paper's own 2-D model", "",
              "The same grid, sweeps and criteria with `[simulation] flight = \"level\"`: gamma held at 0 and C_L "
              "from Eq. CL_control taken literally (bounded and rate-limited), so the vertical force balance is "
@@ -128,6 +129,9 @@ def level_section(runs):
              "spent. Wall time of the level sweeps: "
              f"{level.attrs['wall_time_s']:.0f} s on {level.attrs.get('devices', '?')} CPU devices.", ""]
     lines += claims_and_tables(level, runs["level", "uniform"], "###")
+    if ("3d", "main") not in runs:
+        return lines
+    full = runs["3d", "main"]
     lines += ["### The two models side by side", "",
               "Mean benefit over seeds [95 % interval] of each strategy, 3-D model / level model, paper's measure "
               "and energy-corrected:", "",
@@ -170,12 +174,16 @@ def main(argv=None):
     ap.add_argument("--report", default=str(HERE / "REPORT.md"))
     ap.add_argument("--from-results", action="store_true", help="write the report from --out without simulating")
     ap.add_argument("--resume", action="store_true", help="finish the sweeps in --out (only their missing chunks)")
+    ap.add_argument("--level-only", action="store_true",
+                    help="run (or, with --from-results, open) only the level-flight sweeps and replace the level-flight "
+                         "section of an existing --report, leaving the 3-D sections as they are")
     args = ap.parse_args(argv)
     uavwind.setup()  # float64 and the XLA flags, before anything starts JAX
     overrides = dict(parse_assignment(s) for s in args.set)
     out = Path(args.out)
     runs = {}  # (flight model, sweep) -> dataset
-    for flight, model_overrides, where in (("3d", {}, out), ("level", LEVEL, out / "level")):
+    models = (("3d", {}, out), ("level", LEVEL, out / "level"))
+    for flight, model_overrides, where in models[1:] if args.level_only else models:
         for name, extra in (("main", {}), ("shear", SHEAR), ("uniform", UNIFORM)):
             if args.from_results:
                 runs[flight, name] = uavwind.open_sweep(where / name)
@@ -183,6 +191,15 @@ def main(argv=None):
             keep = {"overwrite": not args.resume, "resume": args.resume}
             runs[flight, name] = uavwind.sweep(args.config, {**overrides, **model_overrides, **extra}, out=where / name,
                                                progress="auto" if name == "main" else "quiet", **keep)
+    if args.level_only:
+        report = Path(args.report)
+        text = report.read_text()
+        start = text.find("## Level flight")
+        end = text.index("## Health")
+        section = "\n".join(level_section(runs)) + "\n"
+        report.write_text(text[:start if start >= 0 else end] + section + text[end:])
+        print(f"wrote the level-flight section of {args.report}")
+        return 0
     main_ds, shear, uniform = runs["3d", "main"], runs["3d", "shear"], runs["3d", "uniform"]
 
     figs = Path(args.report).parent / "figures"
