@@ -135,6 +135,80 @@ def test_shear_favours_135_over_45(p0):
     assert (high - p0) == pytest.approx(p0 - low, rel=1e-3)
 
 
+# ---------------------------------------------------------------- the paper's level-flight model
+
+LEVEL = {"simulation.flight": "level"}
+
+
+def test_level_flight_shear_power(rho_bar):
+    """NOTES 6 holds in the level-flight model too: the exact steady state in W_x = a y."""
+    r = simulate_cached("shear.toml", {**LEVEL, "simulation.heading_deg": 135.0})
+    assert _no_limits(r)
+    a = 4.784e-3 * T_SCALE_S
+    assert r.mean_power == pytest.approx(_shear_steady_power(rho_bar, a, math.radians(135.0)), rel=1e-9)
+
+
+def test_level_flight_holds_altitude_while_limits_act(rho_bar):
+    """With every limit acting (where the 3-D model climbs and sinks), the level model keeps
+    gamma = 0 and h = 0 exactly, and the energy balance closes without a climb term."""
+    prob, summary, rec = run_cached(bang_strategy, "nowind.toml", {**LEVEL, "simulation.duration_s": 100.0}, record=True)
+    assert prob.components.flight == "level"
+    assert np.all(np.asarray(summary.health.bound_steps) > 0)
+    assert np.all(np.asarray(rec.flight.flight_path) == 0.0)
+    assert np.all(np.asarray(rec.flight.position[:, 2]) == 0.0) and float(summary.final.position[2]) == 0.0
+    w = summary.work
+    assert float(w.climb) == 0.0
+    v_f = float(summary.final.airspeed)
+    rhs = float(w.drag) + float(w.wind) + 0.5 * (v_f**2 - closed_form_v_ref(rho_bar) ** 2)
+    assert (float(w.power) - rhs) / float(w.power) == pytest.approx(0.0, abs=1e-8)
+    # the same commands in the 3-D model do change the altitude (so the check above means something)
+    _, summary_3d = run_cached(bang_strategy, "nowind.toml", {"simulation.duration_s": 100.0})
+    assert abs(float(summary_3d.final.position[2])) > 1e-3
+
+
+# ---------------------------------------------------------------- the flight envelope
+
+
+def test_envelope_counters_count_the_recorded_steps():
+    """Each envelope counter equals the count recomputed from the recorded trajectory (state
+    and applied controls at each step's start), with limits tight enough that all three act."""
+    tight = {"simulation.duration_s": 100.0, "aircraft.load_factor_max": 1.02, "simulation.envelope_altitude_ft": 2.0,
+             "aircraft.v_max_fts": 134.5}
+    prob, summary, rec = run_cached(bang_strategy, "nowind.toml", tight, record=True)
+    rho_bar = float(prob.model.aircraft.rho_bar)
+    v = np.asarray(rec.flight.airspeed)
+    h_ft = np.asarray(rec.flight.position[:, 2]) * V_N_FTS**2 / G_FTS2
+    n = rho_bar * v**2 * np.abs(np.asarray(rec.controls.lift_coefficient))
+    health = summary.health
+    expected = {"load_factor_steps": int((n > 1.02).sum()), "altitude_band_steps": int((np.abs(h_ft) > 2.0).sum()),
+                "above_vmax_steps": int((v > 1.0).sum())}
+    assert expected["load_factor_steps"] > 0 and expected["altitude_band_steps"] > 0
+    for name, count in expected.items():
+        assert int(getattr(health, name)) == count, name
+    assert bool(health.outside_envelope) == any(expected.values())
+
+
+def test_trim_flight_is_inside_the_envelope():
+    r = simulate_cached("nowind.toml", SHORT)
+    h = r.health
+    assert not h["outside_envelope"]
+    assert h["above_vmax_fraction"] == h["altitude_band_fraction"] == h["load_factor_fraction"] == 0.0
+    assert "WARNING" not in r.summary()
+
+
+def test_absurd_gradient_is_flagged_not_reported_as_a_saving():
+    """A 50 1/s linear gradient drives the aircraft far beyond V_max and the altitude band:
+    the summary says so instead of presenting the power as a saving."""
+    gradient = [[0.0, 50.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    r = simulate_cached("shear.toml", {"simulation.duration_s": 40.0, "wind.linear.gradient_per_s": gradient})
+    h = r.health
+    assert h["outside_envelope"]
+    assert h["above_vmax_fraction"] > 0 or h["altitude_band_fraction"] > 0
+    text = r.summary()
+    assert "WARNING: outside the flight envelope" in text
+    assert ("above V_max" in text) == (h["above_vmax_fraction"] > 0)
+
+
 # ---------------------------------------------------------------- energy balance
 
 

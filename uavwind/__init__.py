@@ -11,11 +11,12 @@ entry point calls it.
 
 __version__ = "0.1.0"
 
-from .api import problem, simulate, sweep
+from .api import estimate, problem, simulate, sweep
 from .config import Config, ConfigError, load
+from .dataset import SweepAccessor, sweep_config, sweep_versions
 from .results import SimulationResult
 from .store import open_sweep
 from .runtime import RuntimeSettings, SetupError, setup
 
-__all__ = ["Config", "ConfigError", "RuntimeSettings", "SetupError", "SimulationResult", "load", "open_sweep", "problem",
-           "setup", "simulate", "sweep", "__version__"]
+__all__ = ["Config", "ConfigError", "RuntimeSettings", "SetupError", "SimulationResult", "SweepAccessor", "estimate", "load",
+           "open_sweep", "problem", "setup", "simulate", "sweep", "sweep_config", "sweep_versions", "__version__"]

@@ -102,14 +102,20 @@ def _sweep_command(args, out, resume: bool) -> str:
 def _cmd_simulate(args):
     from . import api, plots
 
-    result = api.simulate(args.config, _overrides(args.set), seed_index=args.seed_index, record=args.plot is not None)
     if args.plot:
-        plots.trajectory_figure(result, args.plot)
-    if args.json:
-        print(result.to_json())
-    else:
-        print(result.summary())
-        if args.plot:
+        plots.check_figure_path(args.plot)  # a format matplotlib cannot write: refused before the flight
+    result = api.simulate(args.config, _overrides(args.set), seed_index=args.seed_index, record=args.plot is not None)
+    # The flight first: a figure that cannot be written never costs the computed result.
+    print(result.to_json() if args.json else result.summary())
+    if args.plot:
+        from .store import OutputError
+
+        try:
+            plots.trajectory_figure(result, args.plot)
+        except OSError as e:
+            raise OutputError(f"--plot {args.plot}: cannot write the figure ({e.strerror or e}); "
+                              "the flight is printed above") from None
+        if not args.json:
             print(f"figure: {args.plot}")
     return 0 if result.valid else 1
 
@@ -149,6 +155,9 @@ def _cmd_sweep(args):
     from .store import MANIFEST
 
     out = args.out or str(Path("results") / Path(args.config).stem)
+    if args.dry_run:
+        print(api.estimate(args.config, _overrides(args.set), out=out, resume=args.resume, devices=args.devices).describe())
+        return 0
     progress = "quiet" if args.quiet else "auto"
     before = _stamp(Path(out) / MANIFEST)
 
@@ -161,25 +170,36 @@ def _cmd_sweep(args):
     ds = _interruptible(lambda: api.sweep(
         args.config, _overrides(args.set), out=out, overwrite=args.overwrite, resume=args.resume, backend=args.backend,
         scheduler=args.scheduler, workers=args.workers, progress=progress, devices=args.devices), hint)
+    n_bad = int((ds["nonfinite_steps"] > 0).sum())
     if not args.quiet:
-        n_bad = int((ds["nonfinite_steps"] > 0).sum())
+        from .metrics import outside_envelope
+
+        n_out = int(outside_envelope(ds).sum())
         n_done = len(json.loads(ds.attrs["computed_chunks"]))
         where = f"on {ds.attrs['devices']} devices" if args.backend == "local" else "on Dask"
         print(
             f"{ds['mean_power'].size} trajectories ({n_done} of {ds.attrs['chunks']} chunks computed by this run),"
-            f" {ds.attrs['wall_time_s']:.1f} s wall time in all runs {where} ({n_bad} non-finite, excluded by the paired rule);"
+            f" {ds.attrs['wall_time_s']:.1f} s wall time in all runs {where} ({n_bad} non-finite, excluded by the paired rule;"
+            f" {n_out} outside the flight envelope, counted per point in summary.csv);"
             f" results in {out}/ (results.zarr, summary.csv, figures/)"
         )
+    if n_bad == ds["nonfinite_steps"].size:  # nothing to compare: a failed run, as a non-finite `simulate` is
+        print(f"uavwind: every flight went non-finite, so there is no benefit to report; what was computed is in {out}/",
+              file=sys.stderr)
+        return 1
     return 0
 
 
 def _cmd_plot(args):
     from .plots import sweep_figures
+    from .store import OutputError
 
     try:
         paths = sweep_figures(args.results)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
+    except OSError as e:  # figures/ cannot be created or written
+        raise OutputError(f"{args.results}: cannot write the figures ({e.strerror or e})") from None
     for p in paths:
         print(p)
     return 0
@@ -225,6 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --backend dask: a running scheduler (default: start a LocalCluster, one worker per core)")
     w.add_argument("--workers", type=int, metavar="N", help="with --backend dask and no --scheduler: LocalCluster workers")
     w.add_argument("--quiet", action="store_true", help="print nothing")
+    w.add_argument("--dry-run", action="store_true",
+                   help="print the work (flights, trajectory-steps, chunks) and the estimated time, then exit")
     w.add_argument("--devices", type=int, metavar="N",
                    help="use N CPU devices, at most one per core (default: one per core; with dask: per worker)")
     w.set_defaults(func=_cmd_sweep)

@@ -170,6 +170,12 @@ def _sensors():
     return _component_registries()["sensors"].names()
 
 
+def _flight_models():
+    from .dynamics import FLIGHT_MODELS
+
+    return list(FLIGHT_MODELS)
+
+
 # The sections every config has.  Components add theirs (``schema``): a wind model its
 # [wind.NAME] table, a sensor model its [sensors.NAME] table, a strategy its [guidance] options.
 CORE: dict[str, dict[str, Key]] = {
@@ -187,6 +193,8 @@ CORE: dict[str, dict[str, Key]] = {
         "power_rate_frac_per_s": number("power rate limit, fraction of power_max per second", 0, lo_open=True, example="1.0"),
         "cl_rate_per_s": number("lift-coefficient rate limit [1/s]", 0, lo_open=True, example="0.3"),
         "bank_rate_deg_per_s": number("bank-angle rate limit [deg/s]", 0, lo_open=True, example="10.0"),
+        "load_factor_max": number("envelope: limit load factor L/(m g); steps above it are counted in the health, "
+                                  "not prevented (default 3.8, the FAR 23 normal category)", 1, example="3.8", default=3.8),
     },
     "atmosphere": {
         "altitude_ft": number("flight altitude for the ISA density (troposphere) [ft]", 0, 36089, example="15000.0"),
@@ -207,7 +215,13 @@ CORE: dict[str, dict[str, Key]] = {
         "dt_s": number("RK4 step [s]", 0, lo_open=True, example="0.02"),
         "heading_deg": number("initial heading Psi_0 [deg], clockwise from north", example="0.0", dim="heading"),
         "initial_airspeed_offset_fts": number("initial airspeed minus V_ref [ft/s]", example="0.0"),
+        "envelope_altitude_ft": number("envelope: largest altitude change |h - h_0| [ft] counted as inside it (the density "
+                                       "is that of atmosphere.altitude_ft throughout; 1,000 ft changes it by about 3 %)",
+                                       0, lo_open=True, example="1000.0", default=1000.0),
         "dtype": choice("floating-point precision", lambda: ["float64", "float32"], example='"float64"'),
+        "flight": choice('flight model: "3d" (the full point mass) or "level" (the paper\'s level-flight model: '
+                         "gamma held at 0, C_L from Eq. CL_control)", _flight_models,
+                         example='"3d"', default="3d"),
         "max_steps": integer("largest number of RK4 steps per flight (duration_s / dt_s) accepted: a guard against "
                              "absurd work; raise it to fly longer", 1, example="10000000", default=10_000_000),
     },
@@ -406,6 +420,12 @@ def _read(path: Path, seen: tuple = ()) -> dict:
             raw = tomllib.load(f)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a config file (a TOML file)") from None
+    except OSError as e:  # unreadable: permissions, a device, ...
+        raise ConfigError(f"{path}: cannot read the config file ({e.strerror or e})") from None
+    except UnicodeDecodeError:  # tomllib decodes the bytes itself
+        raise ConfigError(f"{path}: not valid TOML: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
     return _resolve_extends(raw, path.parent, str(path), seen + (path,))
@@ -421,6 +441,32 @@ def _resolve_extends(raw: dict, base_dir: Path, source: str, seen: tuple = ()) -
     candidates = [base_dir / parent, CONFIG_DIR / parent]
     path = next((c for c in candidates if c.exists()), candidates[0])
     return _merge(_read(path.resolve(), seen), raw)
+
+
+def section_origin(path: "str | Path", section: str) -> Path | None:
+    """The file of ``path``'s ``extends`` chain whose ``[section]`` table the config uses:
+    ``path`` itself if it has one, else the nearest file it extends that has one (its
+    parents' keys fill in what a file leaves out); ``None`` if no file has it.  For a
+    config that ``load`` accepted."""
+    path = Path(path).resolve()
+    for _ in range(100):  # load refuses cycles; this bound only guards the loop
+        raw = _read_raw(path)
+        if section in raw:
+            return path
+        parent = raw.get("extends")
+        if not isinstance(parent, str):
+            return None
+        candidates = [path.parent / parent, CONFIG_DIR / parent]
+        path = next((c for c in candidates if c.exists()), candidates[0]).resolve()
+    return None
+
+
+def _read_raw(path: Path) -> dict:
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError):
+        return {}
 
 
 def validate(raw: Mapping[str, Any], source: str = "<dict>") -> Config:
