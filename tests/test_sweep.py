@@ -57,6 +57,7 @@ def test_sweep_equals_single_flights(small_sweep):
             "nonfinite_steps": h["nonfinite_steps"], "below_vmin_fraction": h["below_vmin_fraction"],
             "bound_fraction": list(h["bound_fraction"].values()), "rate_fraction": list(h["rate_fraction"].values()),
             "guidance_events": list(h["guidance_events"].values()),
+            **{name: h[name] for name in ("above_vmax_fraction", "altitude_band_fraction", "load_factor_fraction")},
             "final_heading_deg": fs["heading_deg"], "final_altitude_ft": fs["h_ft"], "final_airspeed_fts": fs["airspeed_fts"],
         }
         assert set(single) == set(VARIABLES)
