@@ -23,7 +23,7 @@ import numpy as np
 from scipy import stats
 
 import uavwind
-from uavwind import metrics
+from uavwind import metrics, plots
 from uavwind.config import parse_assignment
 from uavwind.store import MANIFEST
 
@@ -140,6 +140,17 @@ def level_section(runs):
              "spent. Wall time of the level sweeps: "
              f"{level.attrs['wall_time_s']:.0f} s on {level.attrs.get('devices', '?')} CPU devices.", ""]
     lines += claims_and_tables(level, runs["level", "uniform"], "###")
+    # What the power bound does at the level model's best frequency (P is clipped to [P_min, P_max]).
+    st_level = metrics.seed_statistics(metrics.benefit(level, "mean_power"))
+    kl = int(np.nanargmax(st_level["mean"].sel(strategy="airspeed+heading").values))
+    bound = level["bound_fraction"].isel(frequency=kl).sel(control="power").mean(("seed", "heading"))
+    lines += [f"At the level model's best frequency for airspeed+heading ({float(level['frequency'][kl]):.3g} rad/ft, a "
+              f"{2 * np.pi / float(level['frequency'][kl]):.0f} ft wavelength) the power law sat at a bound of "
+              "[P_min, P_max] for this fraction of the time: "
+              + ", ".join(f"{s} {100 * float(bound.sel(strategy=s)):.0f} %" for s in level["strategy"].values)
+              + ". Where the power law is clipped most of the time the mean power is the clipped law's, not the "
+              "feedback-linearized flight's.", ""]
+    envelope = all(name in level for name in metrics.ENVELOPE)  # not in sweeps written before the envelope counters
     if ("3d", "main") not in runs:
         return lines
     full = runs["3d", "main"]
@@ -172,9 +183,21 @@ def level_section(runs):
     lines += ["Linear shear control (paper's measure), 3-D / level: "
               + ", ".join(f"{s} {pct(shear3[s])} / {pct(shearl[s])}" for s in shear3) + ".", ""]
     bad = int((level["nonfinite_steps"] > 0).sum())
-    lines += [f"Level model: non-finite trajectories {bad} of {level['mean_power'].size}; flights outside the envelope "
-              f"{int(metrics.outside_envelope(level).sum())} (3-D: {int(metrics.outside_envelope(full).sum())}).", ""]
+    lines += [f"Level model: non-finite trajectories {bad} of {level['mean_power'].size}"
+              + (f"; flights outside the envelope {int(metrics.outside_envelope(level).sum())} "
+                 f"(3-D: {int(metrics.outside_envelope(full).sum())})" if envelope and all(n in full for n in metrics.ENVELOPE)
+                 else " (these sweeps predate the envelope counters)") + ".", "",
+              "![benefit vs frequency, level-flight model](figures/benefit_vs_frequency_level.png)", ""]
     return lines
+
+
+def figures(results: Path, suffix: str, figs: Path):
+    """Redraw a sweep's figures from disk with this code (a report written --from-results
+    gets today's figures) and copy them into the report's ``figs`` with ``suffix``."""
+    figs.mkdir(exist_ok=True)
+    plots.sweep_figures(results)
+    for name in ("benefit_vs_frequency", "benefit_vs_heading", "trajectory"):
+        shutil.copy(results / "figures" / f"{name}.png", figs / f"{name}{suffix}.png")
 
 
 def main(argv=None):
@@ -207,16 +230,15 @@ def main(argv=None):
         text = report.read_text()
         start = text.find("## Level flight")
         end = text.index("## Health")
+        figures(out / "level" / "main", "_level", report.parent / "figures")
         section = "\n".join(level_section(runs)) + "\n"
         report.write_text(text[:start if start >= 0 else end] + section + text[end:])
         print(f"wrote the level-flight section of {args.report}")
         return 0
     main_ds, shear, uniform = runs["3d", "main"], runs["3d", "shear"], runs["3d", "uniform"]
 
-    figs = Path(args.report).parent / "figures"
-    figs.mkdir(exist_ok=True)
-    for name in ("benefit_vs_frequency.png", "benefit_vs_heading.png", "trajectory.png"):
-        shutil.copy(out / "main" / "figures" / name, figs / name)
+    figures(out / "main", "", Path(args.report).parent / "figures")
+    figures(out / "level" / "main", "_level", Path(args.report).parent / "figures")
 
     cfg = main_ds.attrs
     lines = ["# Reproduction report", "",
