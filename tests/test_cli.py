@@ -174,6 +174,13 @@ def test_plot_format_matplotlib_cannot_write_is_refused_before_the_flight(tmp_pa
     assert not (tmp_path / "x.xyz").exists()
 
 
+def test_plot_path_without_a_suffix_names_the_file_written(tmp_path, capsys):
+    rc = cli.main(PLOT_FLIGHT + ["--plot", str(tmp_path / "track")])
+    out, _ = capsys.readouterr()
+    assert rc == 0 and (tmp_path / "track.png").is_file()
+    assert f"figure: {tmp_path / 'track.png'}" in out
+
+
 def _strict(constant):
     raise ValueError(f"{constant} is not JSON")
 

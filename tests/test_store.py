@@ -285,6 +285,31 @@ def test_contents_tells_uavwind_files_from_the_users(tmp_path):
     assert foreign == [] and "figures" in {p.name for p in owned}  # only uavwind's figures: the folder is its own
 
 
+def test_a_manifest_from_before_the_outputs_list_owns_the_figures_uavwind_draws(tmp_path):
+    d = tmp_path / "old"
+    (d / "figures").mkdir(parents=True)
+    for f in ("figures/benefit_vs_frequency.png", "figures/benefit_vs_heading.pdf", "figures/trajectory.png", "figures/mine.png"):
+        (d / f).write_text("x")
+    (d / store.MANIFEST).write_text(json.dumps({"format": 1, "chunks": {}}))  # no "outputs": an older uavwind
+    owned, foreign = store.contents(d)
+    assert foreign == ["figures/mine.png"]
+    assert {p.relative_to(d).as_posix() for p in owned} >= {
+        "figures/benefit_vs_frequency.png", "figures/benefit_vs_heading.pdf", "figures/trajectory.png"}
+
+
+def test_record_outputs_through_a_linked_figures_folder_and_never_beside_a_writing_sweep(tmp_path):
+    d, elsewhere = tmp_path / "res", tmp_path / "elsewhere"
+    d.mkdir()
+    elsewhere.mkdir()
+    (d / "figures").symlink_to(elsewhere)
+    (d / store.MANIFEST).write_text(json.dumps({"format": 1, "chunks": {}}))
+    store.record_outputs(d, [d / "figures" / "a.png", tmp_path / "outside.png"])  # no ValueError
+    assert manifest(d)["outputs"] == ["figures/a.png"]
+    with store.exclusive(d):  # a sweep holds the directory: nothing is recorded, nothing raised
+        store.record_outputs(d, [d / "figures" / "b.png"])
+    assert manifest(d)["outputs"] == ["figures/a.png"]
+
+
 def test_sweep_records_its_figures_in_the_manifest(reference):
     _, out = reference
     outputs = manifest(out)["outputs"]

@@ -96,6 +96,9 @@ def test_more_devices_than_the_process_has_are_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"--devices {n + 1}" in err and f"has {n} CPU devices" in err and f"at most {n}" in err
     assert not out.exists()
+    # A dry run refuses what the run refuses.
+    assert main(["sweep", str(QUICK), "--out", str(out), "--devices", str(n + 1), "--dry-run"]) == 2
+    assert f"has {n} CPU devices" in capsys.readouterr().err and not out.exists()
 
 
 def test_unknown_progress_mode_is_refused_before_anything_is_written(tmp_path):

@@ -214,11 +214,25 @@ def estimate(config, overrides: Mapping[str, Any] | None = None, *, out=None, re
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
     plan = montecarlo.plan(cfg)
+    _check_devices(devices)  # the checks of a real sweep: a dry run never passes what the run refuses
     if resume and out is None:
         raise config_mod.ConfigError("resume=True needs out=DIR, the results directory to finish")
     if resume:  # the checks of a real resume (read only): its manifest must be of this config
         store_mod.prepare(out, plan, resume=True)
     return _estimate(plan, config, {**(overrides or {}), **sections}, out if resume else None, devices)
+
+
+def _check_devices(devices: int | None, backend: str = "local") -> None:
+    """Refuse a device limit above this process's CPU devices (local backend; before anything is written)."""
+    from . import montecarlo
+
+    available = len(montecarlo.devices())
+    montecarlo.devices(devices)  # validates the limit's type and sign
+    if backend == "local" and devices is not None and devices > available:
+        raise config_mod.ConfigError(
+            f"--devices {devices}: this process has {available} CPU devices (one per core, or as XLA_FLAGS sets); "
+            f"use at most {available}"
+        )
 
 
 def _estimate(plan, config, overrides: Mapping, resume_dir, devices, backend: str = "local"):
@@ -288,13 +302,7 @@ def sweep(
     plan = montecarlo.plan(cfg)
     backend_context = backends.get(backend)
     backend_options = {k: v for k, v in {"scheduler": scheduler, "workers": workers}.items() if v is not None}
-    available = len(montecarlo.devices())
-    montecarlo.devices(devices)  # validates the limit before anything is written
-    if backend == "local" and devices is not None and devices > available:
-        raise config_mod.ConfigError(
-            f"--devices {devices}: this process has {available} CPU devices (one per core, or as XLA_FLAGS sets); "
-            f"use at most {available}"
-        )
+    _check_devices(devices, backend)
     if progress not in PROGRESS_MODES:
         raise config_mod.ConfigError(f"progress={progress!r}: must be one of {', '.join(map(repr, PROGRESS_MODES))}")
     if backend_options and backend != "dask":

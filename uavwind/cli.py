@@ -111,12 +111,12 @@ def _cmd_simulate(args):
         from .store import OutputError
 
         try:
-            plots.trajectory_figure(result, args.plot)
+            written = plots.trajectory_figure(result, args.plot)
         except OSError as e:
             raise OutputError(f"--plot {args.plot}: cannot write the figure ({e.strerror or e}); "
                               "the flight is printed above") from None
         if not args.json:
-            print(f"figure: {args.plot}")
+            print(f"figure: {written}")
     return 0 if result.valid else 1
 
 

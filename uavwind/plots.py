@@ -53,6 +53,8 @@ def trajectory_figure(result, path: str | Path, arrows: int = 12, seed_index: in
     """
     if result.trajectory is None:
         raise ValueError("the result holds no trajectory; simulate with record=True")
+    if not Path(path).suffix:  # matplotlib writes its default format under the name with that suffix
+        path = Path(f"{path}.{matplotlib.rcParams['savefig.format']}")
     return _trajectory_figure(result.trajectory, trajectory_title(result.config, seed_index), path, arrows)
 
 

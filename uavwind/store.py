@@ -34,6 +34,7 @@ import fcntl
 import hashlib
 import json
 import os
+import re
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,13 +126,24 @@ def config_differences(then: dict, now: dict) -> list[str]:
 OWN_NAMES = (SWEEP_STORE, MANIFEST, f".{MANIFEST}.tmp", SUMMARY_CSV, TRAJECTORY_NPZ)
 
 
+# The figures uavwind draws (``plots.sweep_figures``): what a manifest written before the
+# ``outputs`` list existed is taken to own in figures/.
+_LEGACY_FIGURE = re.compile(r"(benefit(_vs_\w+)?|trajectory)\.(png|pdf)")
+
+
 def _outputs(path: Path) -> set[str]:
     """The relative paths the manifest of ``path`` lists in ``outputs`` (none if it has no
-    readable manifest: then only ``OWN_NAMES`` count as uavwind's)."""
+    readable manifest: then only ``OWN_NAMES`` count as uavwind's; a manifest without the
+    list, written before it existed, owns the figures uavwind draws under their names)."""
     try:
-        outputs = json.loads((path / MANIFEST).read_text()).get("outputs", [])
+        manifest = json.loads((path / MANIFEST).read_text())
+        outputs = manifest.get("outputs")
     except (OSError, ValueError, AttributeError):
         return set()
+    if outputs is None:
+        figures = path / "figures"
+        names = [f.name for f in figures.iterdir() if f.is_file()] if figures.is_dir() else []
+        return {f"figures/{n}" for n in names if _LEGACY_FIGURE.fullmatch(n)}
     return {o for o in outputs if isinstance(o, str)} if isinstance(outputs, list) else set()
 
 
@@ -192,13 +204,19 @@ def record_outputs(directory, paths) -> None:
     figures) to its manifest's ``outputs``, so that ``--overwrite`` may replace them.
     Nothing is recorded in a directory without a readable manifest."""
     path = Path(directory)
+    # Paths as written (not resolved: figures/ may be a link); none outside the directory.
+    rel = {Path(os.path.relpath(p, path)).as_posix() for p in paths}
+    rel = {r for r in rel if not r.startswith("../")}
     try:
-        manifest = _read_manifest(path)
+        # Under the sweep's lock: a sweep writing the directory rebuilds the manifest at each
+        # chunk (and records its figures when it finishes), so a plot drawn meanwhile is not
+        # recorded rather than racing it.
+        with exclusive(path):
+            manifest = _read_manifest(path)
+            manifest["outputs"] = sorted(set(manifest.get("outputs", [])) | rel)
+            _write_json_atomic(path / MANIFEST, manifest)
     except OutputError:
         return
-    rel = {Path(p).resolve().relative_to(path.resolve()).as_posix() for p in paths}
-    manifest["outputs"] = sorted(set(manifest.get("outputs", [])) | rel)
-    _write_json_atomic(path / MANIFEST, manifest)
 
 
 def _sha256(path: Path, fsync: bool = False) -> str:
@@ -462,12 +480,15 @@ def open_store(path: Path, plan, template, *, resume: bool) -> Store:
     try:
         # Empty the directory, not replace it: the sweep's lock (``exclusive``) is on it.
         # The new manifest replaces the old one (never a moment without one), then the dataset.
-        _remove(owned)
         cfg = plan.config.to_dict()
         store._manifest = {"format": FORMAT, "config_hash": config_hash(cfg), "config": cfg,
                            "code_hash": code_hash(), "runtime": runtime.setup().to_dict(), "versions": versions(),
                            "layout": [{d: list(sl) for d, sl in c.slices.items()} for c in plan.chunks],
                            "chunks": {}}
+        # The new manifest (no finished chunk; the old figures still listed) before anything
+        # is deleted: an interruption never leaves an old manifest over a half-deleted dataset.
+        _write_json_atomic(path / MANIFEST, {**store._manifest, "outputs": sorted(_outputs(path))})
+        _remove(owned)
         _write_json_atomic(path / MANIFEST, store._manifest)
         template.to_zarr(store.zarr_path, mode="w", encoding=chunk_encoding(plan, template),
                          consolidated=False, zarr_format=2, write_empty_chunks=True)
