@@ -16,6 +16,7 @@ import threading
 
 from .backends import ChunkFailed
 from .config import ConfigError, parse_assignment
+from .results import json_safe
 
 
 class _Parser(argparse.ArgumentParser):
@@ -131,10 +132,11 @@ def _cmd_check_hessian(args):
     prob = api.problem(args.config, {"simulation.dtype": "float64"})
     report = check_hessian(prob, args.samples, args.seed)
     report["tolerance"] = args.tolerance
-    worst = max(report["max_rel_error_t1"], report["max_rel_error_t2"])
-    report["passed"] = bool(worst <= args.tolerance)
+    # A non-finite error fails (max() would pass a NaN that comes second).
+    errors = (report["max_rel_error_t1"], report["max_rel_error_t2"])
+    report["passed"] = all(math.isfinite(e) and e <= args.tolerance for e in errors)
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(json_safe(report), indent=2, allow_nan=False))
     else:
         print(
             f"{report['samples']} samples (seed {report['seed']}, {report['dtype']}), "
@@ -209,7 +211,7 @@ def _cmd_bench(args):
     from .bench import bench, table
 
     r = bench(quick=args.quick)
-    print(json.dumps(r, indent=2) if args.json else table(r))
+    print(json.dumps(json_safe(r), indent=2, allow_nan=False) if args.json else table(r))
     return 0
 
 
