@@ -52,6 +52,11 @@ def drag(aircraft: Aircraft, airspeed, lift_coefficient):
     return aircraft.rho_bar * airspeed**2 * cd
 
 
+def load_factor(aircraft: Aircraft, airspeed, lift_coefficient):
+    """Load factor n = L/(m g) = rho_bar V^2 C_L (normalized lift, NOTES section 1)."""
+    return aircraft.rho_bar * airspeed**2 * lift_coefficient
+
+
 def level_lift_coefficient(aircraft: Aircraft, airspeed):
     """C_L of steady, wings-level, level flight: 1/(rho_bar V^2) (Eq. CL_level, mu = 0)."""
     return 1.0 / (aircraft.rho_bar * airspeed**2)

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from . import tracking
-from .aircraft import Aircraft, drag, v_min, v_ref
+from .aircraft import Aircraft, drag, load_factor, v_min, v_ref
 from .dynamics import Controls, FlightState, derivatives, rk4_step, wind_rates
 from .guidance.base import GuidanceContext, GuidanceParams, Strategy
 from .sensors import SensorModel
@@ -266,7 +266,7 @@ def step(state: SimState, model: Model, components: Components, dt: float):
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree_util.tree_leaves(y)]))
     h = state.health
     now, count = state.flight, lambda flag: flag.astype(jnp.int32)
-    load_factor = model.aircraft.rho_bar * now.airspeed**2 * jnp.abs(applied.lift_coefficient)  # L / (m g)
+    n = jnp.abs(load_factor(model.aircraft, now.airspeed, applied.lift_coefficient))
     health = h._replace(
         nonfinite_steps=h.nonfinite_steps + count(~finite),
         below_vmin_steps=h.below_vmin_steps + count(now.airspeed < v_min(model.aircraft)),
@@ -275,7 +275,7 @@ def step(state: SimState, model: Model, components: Components, dt: float):
         above_vmax_steps=h.above_vmax_steps + count(now.airspeed > model.aircraft.v_max),
         altitude_band_steps=h.altitude_band_steps
         + count(jnp.abs(now.position[2] - model.initial.position[2]) > model.envelope.altitude_band),
-        load_factor_steps=h.load_factor_steps + count(load_factor > model.envelope.load_factor_max),
+        load_factor_steps=h.load_factor_steps + count(n > model.envelope.load_factor_max),
     )
     record = Record(t, state.flight, applied, state.command, wind.velocity)
     return state._replace(flight=flight, work=work, actuators=applied, health=health, step=state.step + 1), record

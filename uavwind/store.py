@@ -136,9 +136,8 @@ def _outputs(path: Path) -> set[str]:
     readable manifest: then only ``OWN_NAMES`` count as uavwind's; a manifest without the
     list, written before it existed, owns the figures uavwind draws under their names)."""
     try:
-        manifest = json.loads((path / MANIFEST).read_text())
-        outputs = manifest.get("outputs")
-    except (OSError, ValueError, AttributeError):
+        outputs = _read_manifest(path).get("outputs")
+    except OutputError:
         return set()
     if outputs is None:
         figures = path / "figures"
