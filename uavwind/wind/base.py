@@ -17,12 +17,24 @@ names a model: the config, the normalization and the sweep find it in ``WIND_MOD
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from ..registry import Registry, no_rules
+
+
+def stream(key, name: str):
+    """The key a model called ``name`` draws its realization from, given the flight's wind key.
+
+    A sum of fields hands every term the flight's key, so that a field is the same
+    realization alone and in a sum; drawing from a stream of its own (the key folded with
+    a hash of the name) keeps two models' draws from the same key independent.
+    """
+    return jax.random.fold_in(key, zlib.crc32(name.encode()) & 0x7FFFFFFF)
 
 
 def ordered_sum(terms):
