@@ -28,7 +28,7 @@ import numpy as np
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
-from .settings import Key, boolean, choice, integer, integers, is_number, matrix, number, vector  # noqa: F401  (re-exported)
+from .settings import Key, boolean, choice, integer, integers, is_number, matrix, names, number, number_or, vector  # noqa: F401  (re-exported)
 
 
 class ConfigError(ValueError):
@@ -226,7 +226,8 @@ CORE: dict[str, dict[str, Key]] = {
                              "absurd work; raise it to fly longer", 1, example="10000000", default=10_000_000),
     },
     "wind": {
-        "model": choice("wind field model; its settings are in [wind.MODEL]", _wind_models, example='"sinusoidal"'),
+        "model": names("wind field model, or a list of models whose fields are summed; the settings of each are in "
+                       "[wind.MODEL]", _wind_models, example='["boundary_layer", "turbulence"]'),
         "seed": integer("base seed of the random wind parameters (realization i uses (seed, i))", 0, example="0", default=0),
     },
     "sensors": {
@@ -281,13 +282,30 @@ def key_spec(dotted: str) -> Key:
     return schema()[sec][key]
 
 
+def component_names(data: Mapping[str, Mapping[str, Any]], kind: str) -> list[str]:
+    """The names of the ``[kind] model`` setting as a list (a wind model may be a list of
+    fields summed)."""
+    name = data.get(kind, {}).get("model")
+    return list(name) if isinstance(name, list) else ([] if name is None else [name])
+
+
+def component_table(data: Mapping[str, Mapping[str, Any]], kind: str, component) -> dict:
+    """The ``[kind.NAME]`` table of ``component`` with the keys of other sections it
+    ``reads`` added under their dotted names (what its ``normalize`` and ``check`` see)."""
+    table = dict(data.get(f"{kind}.{component.name}", {}))
+    for dotted in getattr(component, "reads", ()):
+        sec, _, key = dotted.rpartition(".")
+        table[dotted] = data[sec][key]
+    return table
+
+
 def _component_sections(data: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """{section: component} of the selected wind model and sensor model (their tables are required)."""
+    """{section: component} of the selected wind models and sensor model (their tables are required)."""
     out = {}
     for kind, registry in _component_registries().items():
-        name = data.get(kind, {}).get("model")
-        if name in registry and registry.get(name).keys:
-            out[f"{kind}.{name}"] = registry.get(name)
+        for name in component_names(data, kind):
+            if name in registry and registry.get(name).keys:
+                out[f"{kind}.{name}"] = registry.get(name)
     return out
 
 
@@ -324,7 +342,7 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
         for name, component in registry.items():
             section = f"{kind}.{name}"
             if section in data:
-                problems += [(section, k, v, allowed) for k, v, allowed in component.check(data[section])]
+                problems += [(section, k, v, allowed) for k, v, allowed in component.check(component_table(data, kind, component))]
     return problems
 
 

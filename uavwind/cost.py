@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import runtime
+from .config import component_names
 
 # Rough defaults, from benchmarks/README.md (a 2-core machine): one device flew 0.94e6 to
 # 1.37e6 trajectory-steps/s; compiling a chunk took 14 to 19 s (bench) and about 75 s
@@ -268,11 +269,13 @@ def _from_manifest(manifest, chunk_steps) -> tuple[float, float, str] | None:
 
 def _axis_notes(plan) -> tuple:
     """A line for every declared axis that changes no parameter: its values repeat one grid."""
-    model = plan.config["wind"]["model"]
+    models = component_names(plan.config.data, "wind")
+    own = tuple(f"wind.{m}." for m in models)
     out = []
     for a in plan.axes[:-1]:
         if not a.leaves:
-            why = f" (the wind model is {model!r})" if a.key.startswith("wind.") and not a.key.startswith(f"wind.{model}.") else ""
+            named = repr(models[0]) if len(models) == 1 else " + ".join(models)
+            why = f" (the wind model is {named})" if a.key.startswith("wind.") and not a.key.startswith(own) else ""
             out.append(f"note: [sweep] axis {a.key} changes no parameter of this config{why}: "
                        f"its {len(a.values)} values fly the same flights")
     return tuple(out)

@@ -137,7 +137,13 @@ def _axis(cfg: Config, base: Problem, name: str, key: str, values) -> Axis:
                 f"{cfg.source}: [sweep] axis {key} = {v!r} changes the time grid, a component (wind model, "
                 "strategy or its options, sensor model) or the dtype; an axis may only change parameter values"
             )
-        per_value.append(jax.tree_util.tree_leaves(prob.model))
+        leaves = jax.tree_util.tree_leaves(prob.model)
+        if [np.shape(x) for x in leaves] != [np.shape(x) for x in base_leaves]:
+            raise ConfigError(
+                f"{cfg.source}: [sweep] axis {key} = {v!r} changes the shape of a parameter (e.g. a number of "
+                "modes); an axis may only change parameter values: run one sweep per value instead"
+            )
+        per_value.append(leaves)
     changed = [
         i for i in range(len(base_leaves)) if any(not np.array_equal(np.asarray(pv[i]), np.asarray(base_leaves[i])) for pv in per_value)
     ]

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import guidance, sensors, wind
 from .aircraft import Aircraft, v_ref
-from .config import Config
+from .config import Config, component_names, component_table
 from .dynamics import FlightState
 from .flight import SENSOR_STREAM, Components, Envelope, Model, Schedule
 from .guidance.base import GuidanceParams
@@ -155,9 +155,14 @@ class Problem:
 
 
 def _component(kind: str, registry, cfg: Config, scales: Scales):
-    """(component, normalized parameters) of the ``[kind] model`` chosen in ``cfg``."""
-    component = registry.get(cfg[kind]["model"])
-    return component, component.normalize(cfg.data.get(f"{kind}.{component.name}", {}), scales)
+    """(component, normalized parameters) of the ``[kind] model`` chosen in ``cfg``; a list
+    of wind models is their sum (``wind.sum_of``)."""
+    chosen = [registry.get(name) for name in component_names(cfg.data, kind)]
+    tables = [component_table(cfg.data, kind, c) for c in chosen]
+    if len(chosen) == 1:
+        return chosen[0], chosen[0].normalize(tables[0], scales)
+    combined = wind.sum_of(tuple(chosen))
+    return combined, combined.normalize(tables, scales)
 
 
 def normalize(cfg: Config) -> Problem:

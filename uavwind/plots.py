@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .config import component_names  # noqa: E402
+
 
 def check_figure_path(path: str | Path) -> None:
     """Raise ``ConfigError`` when matplotlib cannot write the format that ``path``'s suffix
@@ -76,12 +78,15 @@ def trajectory_title(cfg: dict, seed_index: int = 0, swept: dict | None = None) 
     """
     import textwrap
 
-    model = cfg["wind"]["model"]
-    params = ", ".join(f"{k} = {_short(v)}" for k, v in cfg.get(f"wind.{model}", {}).items())
+    models = component_names(cfg, "wind")
     extra = "".join(f", {k} = {_short(v)}" for k, v in (swept or {}).items())
-    head = (f"{cfg['guidance']['strategy']} in {model} wind, initial heading {cfg['simulation']['heading_deg']:g} deg, "
-            f"wind seed {cfg['wind']['seed']} realization {seed_index}{extra}")
-    return "\n".join([head] + textwrap.wrap(f"{model}: {params}", 110) if params else [head])
+    head = (f"{cfg['guidance']['strategy']} in {' + '.join(models)} wind, initial heading "
+            f"{cfg['simulation']['heading_deg']:g} deg, wind seed {cfg['wind']['seed']} realization {seed_index}{extra}")
+    lines = [head]
+    for model in models:
+        params = ", ".join(f"{k} = {_short(v)}" for k, v in cfg.get(f"wind.{model}", {}).items())
+        lines += textwrap.wrap(f"{model}: {params}", 110) if params else []
+    return "\n".join(lines)
 
 
 def _trajectory_figure(tr, title, path, arrows=12):
@@ -385,8 +390,8 @@ def sweep_figures(directory):
         for key, value in point.items():
             sec, _, name = key.rpartition(".")
             cfg[sec] = {**cfg.get(sec, {}), name: value}
-        model = cfg["wind"]["model"]
-        swept = {k: v for k, v in point.items() if not k.startswith(f"wind.{model}.") and k not in ("simulation.heading_deg", "wind.model")}
+        own = tuple(f"wind.{m}." for m in component_names(cfg, "wind"))
+        swept = {k: v for k, v in point.items() if not k.startswith(own) and k not in ("simulation.heading_deg", "wind.model")}
         title = trajectory_title(cfg, meta["seed"], swept)
         for ext in ("png", "pdf"):
             paths.append(_trajectory_figure(tr, title, figs / f"trajectory.{ext}"))

@@ -115,3 +115,30 @@ def matrix(doc, n, example="", **options):
         return None if ok else f"a {n}x{n} list of lists of numbers"
 
     return Key(check, doc, example, **options)
+
+
+def names(doc, options: Callable[[], list[str]], example="", **settings):
+    """One of ``options()``, or a non-empty list of distinct ones (a combination, e.g. wind
+    fields summed)."""
+
+    def check(v):
+        opts = options()
+        listed = v if isinstance(v, list) else [v]
+        ok = listed and all(isinstance(x, str) and x in opts for x in listed) and len(set(listed)) == len(listed)
+        return None if ok else "one of " + ", ".join(repr(o) for o in opts) + ", or a non-empty list of distinct ones"
+
+    return Key(check, doc, example, **settings)
+
+
+def number_or(word: str, doc, lo=None, lo_open=False, example="", **settings):
+    """A number (``>= lo``, or ``> lo`` with ``lo_open``), or the string ``word``: a setting
+    whose default is derived from others (``"standard"``: from a table of a standard)."""
+    numeric = number(doc, lo, lo_open=lo_open).check
+
+    def check(v):
+        if v == word:
+            return None
+        bad = numeric(v)
+        return None if bad is None else f'{bad}, or "{word}"'
+
+    return Key(check, doc, example, **settings)

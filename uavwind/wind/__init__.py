@@ -1,12 +1,12 @@
-"""Wind field models.  Each returns the wind, its 3x3 spatial gradient and its time rate.
-
-Spectral (Dryden / von Karman random-Fourier-mode) turbulence will be one more module here
-with the same two functions, registered by name.
+"""Wind field models.  Each returns the wind, its 3x3 spatial gradient and its time rate,
+in closed form; a list of models is their sum (``sum_of``).
 """
 
 from .base import WIND_MODELS, WindModel, WindSample, get, register
+from .composite import sum_of
 from .linear import LinearWind
 from .sinusoidal import SinusoidalSpec, SinusoidalWind
+from .turbulence import TurbulenceField, TurbulenceSpec, standard_turbulence
 
 __all__ = [
     "WIND_MODELS",
@@ -15,6 +15,10 @@ __all__ = [
     "LinearWind",
     "SinusoidalSpec",
     "SinusoidalWind",
+    "TurbulenceField",
+    "TurbulenceSpec",
+    "standard_turbulence",
     "get",
     "register",
+    "sum_of",
 ]

@@ -5,7 +5,9 @@ A wind model is one module that defines
 * its settings: ``keys``, the ``[wind.NAME]`` config table (``config.Key`` each, with
   defaults), and ``check(table) -> [(key, value, allowed)]`` for rules across its keys;
 * ``normalize(table, scales) -> spec``: the dimensional table to a pytree of normalized
-  settings (through ``normalization.Scales``, the only place units are converted);
+  settings (through ``normalization.Scales``, the only place units are converted); a
+  model that needs a setting of another section names it in ``reads`` (e.g.
+  ``"atmosphere.altitude_ft"``) and finds it in the table under that dotted name;
 * ``realize(spec, key) -> params``: draws the random parameters of one realization
   (deterministic fields ignore ``key``);
 * ``sample(params, position, time) -> WindSample``: the wind vector, its spatial
@@ -50,6 +52,20 @@ def ordered_sum(terms):
     return total
 
 
+def tree_sum(terms):
+    """The sum over the leading axis of ``terms`` by pairwise halving, in a fixed order.
+
+    For the many terms of a spectral field (its modes): halves added elementwise, so the
+    association is fixed by the code (not by XLA's reduction emitter, which may pick it per
+    program) and the additions vectorize across the batch.
+    """
+    while terms.shape[0] > 1:
+        n, half = terms.shape[0], terms.shape[0] // 2
+        head = terms[:half] + terms[half:2 * half]
+        terms = head if n % 2 == 0 else jnp.concatenate([head, terms[2 * half:]])
+    return terms[0]
+
+
 def dot(a, b):
     """Sum over the last axis of ``a * b`` in a fixed order."""
     return ordered_sum([a[..., j] * b[..., j] for j in range(a.shape[-1])])
@@ -88,6 +104,7 @@ class WindModel:
         normalize: ``(table, scales) -> spec``.
         keys: the ``[wind.NAME]`` table's keys (``config.Key``), in README order.
         check: cross-key rules of the table.
+        reads: dotted keys of other sections that ``normalize`` and ``check`` read.
     """
 
     name: str
@@ -96,6 +113,7 @@ class WindModel:
     normalize: Callable[[Mapping[str, Any], Any], Any]
     keys: Mapping[str, Any] = field(default_factory=dict)
     check: Callable[[Mapping[str, Any]], list] = no_rules
+    reads: tuple = ()
 
 
 WIND_MODELS: Registry[WindModel] = Registry("wind model")
