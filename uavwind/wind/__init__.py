@@ -7,6 +7,8 @@ with the same two functions, registered by name.
 from .base import WIND_MODELS, WindModel, WindSample, get, register
 from .linear import LinearWind
 from .sinusoidal import SinusoidalSpec, SinusoidalWind
+from .boundary_layer import BoundaryLayerWind  # after the paper's models: their README rows come first
+from .gust import GustSpec, GustWind
 
 __all__ = [
     "WIND_MODELS",
@@ -15,6 +17,9 @@ __all__ = [
     "LinearWind",
     "SinusoidalSpec",
     "SinusoidalWind",
+    "BoundaryLayerWind",
+    "GustSpec",
+    "GustWind",
     "get",
     "register",
 ]
