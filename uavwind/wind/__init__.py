@@ -6,6 +6,9 @@ from .base import WIND_MODELS, WindModel, WindSample, get, register
 from .composite import sum_of
 from .linear import LinearWind
 from .sinusoidal import SinusoidalSpec, SinusoidalWind
+# After the paper's models (the README's key table lists them in this order).
+from .boundary_layer import BoundaryLayerWind
+from .gust import GustSpec, GustWind
 from .turbulence import TurbulenceField, TurbulenceSpec, standard_turbulence
 
 __all__ = [
@@ -15,6 +18,9 @@ __all__ = [
     "LinearWind",
     "SinusoidalSpec",
     "SinusoidalWind",
+    "BoundaryLayerWind",
+    "GustSpec",
+    "GustWind",
     "TurbulenceField",
     "TurbulenceSpec",
     "standard_turbulence",
