@@ -81,9 +81,13 @@ AXIS_FORMS = (
 )
 
 
-def _dedupe_sorted(values) -> list[float]:
-    out: list[float] = []
-    for v in sorted(float(x) for x in values):
+def _dedupe_sorted(values) -> list:
+    """Sorted, numbers within 1e-12 counted once; floats, or ints where every value is one
+    (an integer key, e.g. a number of modes, stays an integer)."""
+    values = list(values)
+    whole = all(isinstance(x, int) and not isinstance(x, bool) for x in values)
+    out: list = []
+    for v in sorted(int(x) if whole else float(x) for x in values):
         if not out or not math.isclose(v, out[-1], rel_tol=1e-12):
             out.append(v)
     return out

@@ -1,0 +1,363 @@
+"""Spectral turbulence (wind/turbulence.py) and sums of fields (wind/composite.py).
+
+Expected values are the standard's (MIL-F-8785C Figure 7 and 3.7.2.3, typed here from the
+standard's table as JSBSim's FGWinds lists it) and the closed forms of the von Karman and
+Dryden spectra and correlations, computed here by quadrature; statistics are estimated from
+samples of the field over stated numbers of seeds and points, and their tolerances are
+derived from those numbers in the comments, not fitted to the outcome.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavwind import api, config, montecarlo, normalization, wind
+from uavwind.cli import main
+from uavwind.config import ConfigError
+from uavwind.normalization import wind_key
+from uavwind.wind import turbulence as T
+
+from conftest import CONFIGS
+
+SCANEAGLE = CONFIGS / "scaneagle.toml"
+
+
+def _problem(overrides=None, model="turbulence"):
+    return normalization.normalize(config.load(SCANEAGLE, {"wind.model": model, **(overrides or {})}))
+
+
+def _points(seed, n, extent):
+    rng = np.random.default_rng(seed)
+    return jnp.asarray(rng.uniform(-extent, extent, (n, 3))), jnp.asarray(rng.uniform(0.0, 50.0, n))
+
+
+@jax.jit
+def _velocity_at(params, positions):
+    return jax.vmap(lambda r: T.sample(params, r, 0.0).velocity)(positions)
+
+
+# ------------------------------------------------------------------ closed form vs autodiff
+
+FIELD_CASES = {
+    "von_karman": ({}, "turbulence"),
+    "dryden-frozen": ({"wind.turbulence.spectrum": "dryden", "wind.turbulence.frozen": True}, "turbulence"),
+    "low-altitude": ({"wind.turbulence.altitude_ft": 300.0, "wind.turbulence.modes": 64}, "turbulence"),
+    "sum": ({"wind.turbulence.modes": 64, "wind.gust.shape": "pulse", "wind.gust.amplitude_fts": [3.0, -2.0, 8.0],
+             "wind.boundary_layer.profile": "log"}, ["boundary_layer", "turbulence", "gust", "sinusoidal"]),
+}
+
+
+@pytest.mark.parametrize("case", list(FIELD_CASES))
+def test_gradient_and_rate_equal_autodiff(case):
+    overrides, model = FIELD_CASES[case]
+    prob = _problem(overrides, model)
+    m = prob.wind_model
+    params = m.realize(prob.model.wind, wind_key(3, 1))
+    pos, t = _points(11, 16, 30.0)
+
+    @jax.jit
+    def both(r, s):
+        sample = m.sample(params, r, s)
+        velocity = lambda r_, s_: m.sample(params, r_, s_).velocity
+        return sample, jax.jacfwd(velocity, argnums=0)(r, s), jax.jvp(lambda s_: velocity(r, s_), (s,), (jnp.ones_like(s),))[1]
+
+    for k in range(pos.shape[0]):
+        sample, jac, rate = both(pos[k], t[k])
+        # Relative to the largest entry: the sums over modes cancel, so entrywise relative error is ill-posed.
+        np.testing.assert_allclose(sample.gradient, jac, rtol=0, atol=1e-12 * float(np.max(np.abs(jac))))
+        np.testing.assert_allclose(sample.rate, rate, rtol=0, atol=1e-12 * max(float(np.max(np.abs(rate))), 1e-300))
+        if case != "sum":
+            # Divergence-free: every mode's amplitude is perpendicular to its wave vector.
+            assert abs(float(jnp.trace(sample.gradient))) <= 1e-13 * float(np.max(np.abs(jac)))
+    if case.startswith("dryden-frozen"):
+        assert float(np.max(np.abs(rate))) == 0.0
+
+
+def test_a_sum_is_the_sum_of_its_terms_each_the_same_realization_as_alone():
+    prob = _problem({"wind.turbulence.modes": 32}, ["boundary_layer", "turbulence", "gust"])
+    key, where = wind_key(0, 5), jnp.array([0.3, -1.0, 0.2])
+    at = jax.jit(lambda m, spec: m.sample(m.realize(spec, key), where, 2.0), static_argnums=0)
+    summed = at(prob.wind_model, prob.model.wind)
+    parts = []
+    for name, spec in zip(["boundary_layer", "turbulence", "gust"], prob.model.wind):
+        alone = _problem({"wind.turbulence.modes": 32}, name)
+        for a, b in zip(jax.tree_util.tree_leaves(alone.model.wind), jax.tree_util.tree_leaves(spec), strict=True):
+            np.testing.assert_array_equal(a, b)
+        parts.append(at(wind.get(name), spec))
+    for field in ("velocity", "gradient", "rate"):
+        expected = getattr(parts[0], field) + getattr(parts[1], field) + getattr(parts[2], field)
+        np.testing.assert_array_equal(getattr(summed, field), expected)
+    assert prob.wind_model is _problem({"wind.turbulence.modes": 32}, ["boundary_layer", "turbulence", "gust"]).wind_model
+
+
+# ------------------------------------------------------------------ the standard's tables
+
+# MIL-F-8785C Figure 7 at the altitudes it lists [ft]: sigma [ft/s] for 1e-2, 1e-3, 1e-5.
+FIGURE_7 = {500.0: (6.6, 8.6, 15.6), 3750.0: (7.4, 10.6, 23.0), 15000.0: (4.6, 8.0, 22.1), 35000.0: (0.4, 5.0, 16.0),
+            80000.0: (0.0, 0.0, 5.1)}
+
+
+@pytest.mark.parametrize("altitude", [a for a in FIGURE_7 if a > 2000.0])
+def test_high_altitude_intensities_are_the_standards_table(altitude):
+    for intensity, expected in zip(("light", "moderate", "severe"), FIGURE_7[altitude]):
+        for spectrum, length in (("von_karman", 2500.0), ("dryden", 1750.0)):
+            assert T.standard_turbulence(altitude, intensity, spectrum) == pytest.approx((expected, length), abs=1e-12)
+
+
+def test_low_altitude_and_blend_follow_the_standard():
+    # Below 1,000 ft: sigma_w = 0.1 W20 (W20 = 15 / 30 / 45 kt = 25.317 / 50.634 / 75.951 ft/s), L_w = h.
+    for intensity, knots in (("light", 15), ("moderate", 30), ("severe", 45)):
+        sigma, length = T.standard_turbulence(400.0, intensity, "von_karman")
+        assert sigma == pytest.approx(0.1 * knots * 6076.115 / 3600.0, rel=1e-4) and length == 400.0
+    # 1,500 ft: halfway between 1,000 ft (low model) and 2,000 ft (Figure 7 between 1,750 and 3,750 ft).
+    sigma_2000 = 9.6 + (10.6 - 9.6) * (2000.0 - 1750.0) / (3750.0 - 1750.0)
+    sigma, length = T.standard_turbulence(1500.0, "moderate", "dryden")
+    assert sigma == pytest.approx(0.5 * (0.1 * 50.634) + 0.5 * sigma_2000, rel=1e-9)
+    assert length == pytest.approx(0.5 * 1000.0 + 0.5 * 1750.0)
+
+
+def test_spectra_integrate_to_the_variance_and_have_the_standards_one_dimensional_forms():
+    """integral E = 3 sigma^2 / 2, and E11(k1) = int_k1^inf E(k)/k (1 - k1^2/k^2) dk is the
+    standard's 1-D form, for both spectra (quadrature on a log grid)."""
+    k = np.geomspace(1e-6, 1e10, 600_001)  # the von Karman tail beyond 1e10 holds under 1e-6 of the variance
+    for dryden in (0.0, 1.0):
+        e = T.energy_spectrum(k, 1.3, 2.0, dryden)
+        assert np.trapezoid(e * k, np.log(k)) == pytest.approx(1.5 * 1.3**2, rel=1e-5)
+        for k1 in (0.05, 0.5, 3.0):
+            q = np.geomspace(k1, 1e10, 400_001)  # from k1 exactly: the lateral integrand is not 0 there
+            eq = T.energy_spectrum(q, 1.3, 2.0, dryden)
+            e11 = np.trapezoid(eq * (1 - k1**2 / q**2), np.log(q))
+            assert e11 == pytest.approx(T.longitudinal_spectrum(k1, 1.3, 2.0, dryden), rel=1e-6)
+            e22 = 0.5 * np.trapezoid(eq * (1 + k1**2 / q**2), np.log(q))
+            assert e22 == pytest.approx(T.lateral_spectrum(k1, 1.3, 2.0, dryden), rel=1e-6)
+
+
+# ------------------------------------------------------------------ statistics from samples
+
+
+def _correlation_reference(dryden: bool) -> float:
+    """Longitudinal correlation f(L) at lag L: exp(-1) (Dryden); for von Karman
+    2^(2/3) / Gamma(1/3) xi^(1/3) K_(1/3)(xi), xi = 1/a, with K by its integral
+    K_nu(x) = int_0^inf exp(-x cosh t) cosh(nu t) dt."""
+    if dryden:
+        return math.exp(-1.0)
+    xi = 1.0 / T.VON_KARMAN_A
+    t = np.linspace(0.0, 12.0, 200_001)
+    k_third = np.trapezoid(np.exp(-xi * np.cosh(t)) * np.cosh(t / 3.0), t)
+    return 2.0 ** (2.0 / 3.0) / math.gamma(1.0 / 3.0) * xi ** (1.0 / 3.0) * k_third
+
+
+@pytest.mark.parametrize("spectrum", ["von_karman", "dryden"])
+def test_standard_deviation_and_correlation_at_lag_l(spectrum):
+    """Defaults at 15,000 ft (moderate: sigma 8 ft/s, 256 modes).  100 seeds x 400 pairs of
+    points 40 L apart at random: each seed's estimate of sigma_i^2 scatters by about 20 %
+    (some 50 energetic modes), so the mean over 100 seeds is good to about 2 %, 1 % in sigma;
+    the 3 % bound is 3 standard errors.  The band resolves 99.1 % (von Karman) of the
+    variance: sigma is 0.5 % low by design.  The correlation at lag L (pairs separated by L
+    in a random direction, longitudinal components) scatters by about 0.1 per seed: 0.01
+    over 100 seeds, tolerance 0.04."""
+    prob = _problem({"wind.turbulence.spectrum": spectrum})
+    spec = prob.model.wind
+    sigma, length = float(spec.sigma), float(spec.length_scale)
+    assert sigma * prob.scales.speed_fts == pytest.approx(8.0)
+    rng = np.random.default_rng(2)
+    squares, products, lag_squares = np.zeros(3), 0.0, 0.0
+    seeds, pairs = 100, 400
+    for s in range(seeds):
+        params = T.realize(spec, wind_key(7, s))
+        a = rng.uniform(-20 * length, 20 * length, (pairs, 3))
+        e = rng.normal(size=(pairs, 3))
+        e /= np.linalg.norm(e, axis=1, keepdims=True)
+        u = np.asarray(_velocity_at(params, jnp.asarray(np.concatenate([a, a + length * e])))) - np.asarray(spec.mean_velocity)
+        squares += (u[:pairs] ** 2).mean(axis=0)
+        products += np.mean(np.sum(u[:pairs] * e, axis=1) * np.sum(u[pairs:] * e, axis=1))
+        lag_squares += np.mean(np.sum(u[:pairs] * e, axis=1) ** 2)
+    component_sigma = np.sqrt(squares / seeds)
+    np.testing.assert_allclose(component_sigma / sigma, 1.0, atol=0.03)
+    assert products / lag_squares == pytest.approx(_correlation_reference(spectrum == "dryden"), abs=0.04)
+
+
+def _line_spectra(spec, seeds, lines, points, spacing):
+    """Periodograms (Hann window, one-sided: they integrate to the variance) of the
+    longitudinal and the two lateral components along ``lines`` lines per seed, each in a
+    random direction through a random origin.  Returns k1 and, per line, E11 and E22
+    (arrays (seeds * lines, k1))."""
+    window = np.hanning(points)
+    norm = 2.0 * spacing / (2.0 * np.pi * np.sum(window**2))
+    k1 = 2.0 * np.pi * np.fft.rfftfreq(points, spacing)
+    along = np.arange(points) * spacing
+    rng = np.random.default_rng(5)
+    e11, e22 = [], []
+    for s in range(seeds):
+        params = T.realize(spec, wind_key(11, s))
+        frames = np.linalg.qr(rng.normal(size=(lines, 3, 3)))[0]  # columns: the line's direction, two normals
+        origins = rng.uniform(-1e3, 1e3, (lines, 1, 3))
+        pos = origins + along[None, :, None] * frames[:, None, :, 0]
+        u = np.asarray(_velocity_at(params, jnp.asarray(pos.reshape(-1, 3)))).reshape(lines, points, 3)
+        u = np.einsum("lpi,lij->lpj", u - np.asarray(spec.mean_velocity), frames)  # components in the line's frame
+        p = norm * np.abs(np.fft.rfft(window[None, :, None] * u, axis=1)) ** 2
+        e11.append(p[:, :, 0])
+        e22.append(0.5 * (p[:, :, 1] + p[:, :, 2]))
+    return k1, np.concatenate(e11), np.concatenate(e22)
+
+
+@pytest.mark.parametrize("spectrum", ["von_karman", "dryden"])
+def test_one_dimensional_spectra_match_the_standard_over_two_decades(spectrum):
+    """Band k L from 0.1 to 200 (128 modes), tested over k1 L from 0.1 to 10 in 3 bins per
+    decade.  A line's spectrum in a bin is the few modes whose projection on the line falls
+    in it; at low k1 these are the energetic modes near k L = 1 seen almost side on, so one
+    line's bin estimate scatters by about 85 %: 40 seeds x 32 lines in random directions
+    give a standard error of about 2.4 % (85 % / sqrt(1280)) for the lower decade, and 40 x
+    12 lines (scattering up to 67 % each, at k1 L = 1 to 2) up to 3.1 % for the upper one;
+    the test computes the standard errors from the lines and asserts they are under 3.5 %.  Biases: the modes
+    above k L = 200 missing from E11 near k1 L = 10 (under 1.5 %), aliasing into the coarse
+    lines (Nyquist 10 / L; under 2 % at k1 L = 1).  The 10 % bound is 3 standard errors
+    above them."""
+    length_ft = 1000.0
+    prob = _problem({"wind.turbulence.spectrum": spectrum, "wind.turbulence.modes": 128,
+                     "wind.turbulence.sigma_fts": 5.0, "wind.turbulence.length_scale_ft": length_ft,
+                     "wind.turbulence.max_wavelength_ft": 2 * math.pi * length_ft / 0.1,
+                     "wind.turbulence.min_wavelength_ft": 2 * math.pi * length_ft / 200.0})
+    spec = prob.model.wind
+    sigma, length, dryden = float(spec.sigma), float(spec.length_scale), float(spec.dryden)
+    edges = np.geomspace(0.1, 10.0, 7)
+    got = []
+    # Coarse lines (Nyquist 10/L, 1024 points) for the lower decade, fine ones (Nyquist 240/L) for the upper.
+    for (lo, hi), lines, points, nyquist in (((0, 3), 32, 1024, 10.0), ((3, 6), 12, 2048, 240.0)):
+        k1, e11, e22 = _line_spectra(spec, 40, lines, points, math.pi / (nyquist / length))
+        for b in range(lo, hi):
+            sel = (k1 * length >= edges[b]) & (k1 * length < edges[b + 1])
+            assert sel.sum() >= 3
+            ref11 = T.longitudinal_spectrum(k1[sel], sigma, length, dryden).mean()
+            ref22 = T.lateral_spectrum(k1[sel], sigma, length, dryden).mean()
+            per_line11, per_line22 = e11[:, sel].mean(axis=1) / ref11, e22[:, sel].mean(axis=1) / ref22
+            stderr = max(per_line11.std(), per_line22.std()) / math.sqrt(per_line11.size)
+            got.append((round(edges[b], 3), per_line11.mean(), per_line22.mean(), stderr))
+    ratios, stderrs = np.array([g[1:3] for g in got]), np.array([g[3] for g in got])
+    assert np.all(stderrs < 0.035), got
+    assert np.all(np.abs(ratios - 1.0) < 0.10), got
+
+
+# ------------------------------------------------------------------ realizations
+
+
+def test_vmap_over_seeds_equals_a_loop_and_intensity_only_scales_the_field():
+    spec = _problem({"wind.turbulence.modes": 48}).model.wind
+    keys = jnp.stack([wind_key(4, i) for i in range(5)])
+    pos = jnp.array([1.0, -2.0, 0.5])
+    at = jax.jit(lambda spec, k: T.sample(T.realize(spec, k), pos, 3.0))
+    batched = jax.jit(jax.vmap(at, in_axes=(None, 0)))(spec, keys)
+    for i in range(5):
+        for a, b in zip(at(spec, keys[i]), batched):
+            np.testing.assert_array_equal(a, b[i])
+    assert len({float(v) for v in batched.velocity[:, 0]}) == 5
+    # Common random numbers: severe is the moderate realization scaled by sigma_severe / sigma_moderate.
+    severe = _problem({"wind.turbulence.modes": 48, "wind.turbulence.intensity": "severe"}).model.wind
+    u_mod = at(spec, keys[0]).velocity - spec.mean_velocity
+    u_sev = at(severe, keys[0]).velocity - severe.mean_velocity
+    np.testing.assert_allclose(u_sev, u_mod * 22.1 / 8.0, rtol=1e-12)
+
+
+def test_float32_flies_the_float64_realization():
+    p64 = _problem({"wind.turbulence.modes": 16})
+    p32 = _problem({"wind.turbulence.modes": 16, "simulation.dtype": "float32"})
+    f64, f32 = T.realize(p64.model.wind, wind_key(0, 2)), T.realize(p32.model.wind, wind_key(0, 2))
+    assert f32.wavevector.dtype == jnp.float32
+    np.testing.assert_allclose(f32.wavevector, f64.wavevector, rtol=1e-6)
+    np.testing.assert_allclose(f32.amplitude, f64.amplitude, rtol=1e-6)
+
+
+# ------------------------------------------------------------------ configs and bad input
+
+
+@pytest.mark.parametrize("key, value, needle", [
+    ("spectrum", "kolmogorov", "'von_karman', 'dryden'"),
+    ("intensity", "extreme", "'light', 'moderate', 'severe'"),
+    ("sigma_fts", 0.0, 'a number > 0, or "standard"'),
+    ("sigma_fts", -2.0, 'a number > 0, or "standard"'),
+    ("length_scale_ft", 0.0, 'a number > 0, or "standard"'),
+    ("modes", 0, "an integer >= 1"),
+    ("min_wavelength_ft", 2e5, "below max_wavelength_ft"),
+    ("altitude_ft", 5.0, 'a number >= 10.0, or "atmosphere"'),
+])
+def test_bad_turbulence_settings_are_one_message(key, value, needle):
+    with pytest.raises(ConfigError) as err:
+        config.load(SCANEAGLE, {"wind.model": "turbulence", f"wind.turbulence.{key}": value})
+    assert f"[wind.turbulence] {key}" in str(err.value) and needle in str(err.value)
+
+
+def test_standard_turbulence_at_sea_level_needs_a_height():
+    with pytest.raises(ConfigError, match="at least 10 ft"):
+        config.load(SCANEAGLE, {"wind.model": "turbulence", "atmosphere.altitude_ft": 0.0})
+    # Either an explicit height or explicit sigma and L make it well defined.
+    config.load(SCANEAGLE, {"wind.model": "turbulence", "atmosphere.altitude_ft": 0.0, "wind.turbulence.altitude_ft": 50.0})
+    config.load(SCANEAGLE, {"wind.model": "turbulence", "atmosphere.altitude_ft": 0.0, "wind.turbulence.sigma_fts": 3.0,
+                            "wind.turbulence.length_scale_ft": 200.0})
+
+
+@pytest.mark.parametrize("model, needle", [(["turbulence", "turbulence"], "distinct"), ([], "non-empty"),
+                                           (["turbulence", "hurricane"], "'turbulence'")])
+def test_bad_model_lists_are_refused(model, needle):
+    with pytest.raises(ConfigError, match=needle):
+        config.load(SCANEAGLE, {"wind.model": model})
+
+
+def test_bad_turbulence_on_the_command_line_exits_2(capsys, tmp_path):
+    out = tmp_path / "never"
+    assert main(["sweep", str(CONFIGS / "turbulence.toml"), "--set", "wind.turbulence.spectrum=kolmogorov",
+                 "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "[wind.turbulence] spectrum" in err and "Traceback" not in err and not out.exists()
+
+
+def test_turbulence_config_sweeps_every_strategy_over_the_three_intensities():
+    p = montecarlo.plan(config.load(CONFIGS / "turbulence.toml"))
+    assert p.dims == ("strategy", "intensity", "seed", "heading")
+    (axis, _) = p.axes
+    assert axis.values == ("light", "moderate", "severe") and len(axis.leaves) == 1
+    (leaf,) = axis.leaves.values()
+    np.testing.assert_allclose(np.asarray(leaf) * p.problem.scales.speed_fts, [4.6, 8.0, 22.1])
+    assert set(p.strategies) == set(config.load(CONFIGS / "paper.toml")["sweep"]["strategies"])
+
+
+def test_an_axis_that_changes_the_number_of_modes_is_refused():
+    cfg = config.load(SCANEAGLE, {"wind.model": "turbulence", "sweep.axes": {"wind.turbulence.modes": [16, 32]}})
+    with pytest.raises(ConfigError, match="changes the shape of a parameter"):
+        montecarlo.plan(cfg)
+
+
+# ------------------------------------------------------------------ flights
+
+SMALL = {
+    "wind.model": ["boundary_layer", "turbulence"], "wind.turbulence.modes": 16, "simulation.duration_s": 40.0,
+    "sweep.strategies": ["reference", "airspeed+heading"], "sweep.headings_deg": [0.0, 120.0], "sweep.seeds": 2,
+    "sweep.axes": {"wind.turbulence.intensity": ["light", "severe"]}, "sweep.values_per_chunk": 1,
+}
+
+
+@pytest.fixture(scope="module")
+def turbulence_sweep():
+    return api.sweep(CONFIGS / "turbulence.toml", SMALL, progress="quiet")
+
+
+def test_turbulence_sweep_equals_single_flights_and_is_invariant_to_devices_and_chunks(turbulence_sweep):
+    ds = turbulence_sweep
+    assert np.all(ds["nonfinite_steps"].values == 0)
+    flight = {k: v for k, v in SMALL.items() if not k.startswith("sweep.")}
+    r = api.simulate(CONFIGS / "turbulence.toml", {**flight, "guidance.strategy": "airspeed+heading",
+                                                   "simulation.heading_deg": 120.0, "wind.turbulence.intensity": "severe"},
+                     seed_index=1)
+    got = float(ds["mean_power"].sel(strategy="airspeed+heading", intensity="severe", seed=1, heading=120.0))
+    assert math.isclose(got, r.mean_power, rel_tol=1e-12)
+    # Severe turbulence changes the flight from light: the sweep is not flying one field.
+    light = ds["mean_power"].sel(intensity="light").values
+    assert not np.allclose(light, ds["mean_power"].sel(intensity="severe").values, rtol=1e-3)
+    for other in (api.sweep(CONFIGS / "turbulence.toml", SMALL, progress="quiet", devices=1),
+                  api.sweep(CONFIGS / "turbulence.toml", {**SMALL, "sweep.values_per_chunk": 2}, progress="quiet")):
+        for name in ("mean_power", "energy_corrected_power", "final_heading_deg"):
+            np.testing.assert_array_equal(other[name].values, ds[name].values)
