@@ -234,3 +234,22 @@ def test_summary_table_is_in_percent_with_intervals_beside_the_mean_and_one_row_
         counts = {(r.strategy, r.frequency_rad_per_ft): r.outside_envelope for r in block.itertuples()}
         assert counts.pop(("airspeed", FREQUENCIES[0])) == 1 and counts.pop(("heading", FREQUENCIES[1])) == 1
         assert set(counts.values()) == {0}
+
+
+def test_a_categorical_axis_is_the_x_axis_in_the_configs_order():
+    """Turbulence intensity (strings): one panel row, x = the intensities in sweep order."""
+    ds = _sweep_like(BENEFITS).isel(frequency=[0, 1, 2])
+    ds = ds.rename({"frequency": "intensity"}).assign_coords(
+        intensity=("intensity", ["light", "moderate", "severe"], {"long_name": "turbulence intensity", "units": "1"}))
+    fig = plots.benefit_plot(ds)
+    try:
+        assert len(fig.axes) == 2
+        for ax in fig.axes:
+            assert [t.get_text() for t in ax.get_xticklabels()] == ["light", "moderate", "severe"]
+            assert "turbulence intensity" in ax.get_xlabel() and ax.get_xscale() == "linear"
+            line = ax.containers[2].lines[0]  # airspeed+heading: 0.2, 0.3, 0.4 % at the three values
+            np.testing.assert_allclose(np.round(line.get_xdata()), [0, 1, 2])
+        y = fig.axes[0].containers[2].lines[0].get_ydata()
+        np.testing.assert_allclose(y, [0.2, 0.3, 0.4])
+    finally:
+        plt.close(fig)

@@ -397,10 +397,15 @@ def test_estimate_uses_only_comparable_measurements_and_a_resumed_directory_firs
     from uavwind import cost
 
     key = cost.machine_key(len(montecarlo.devices()), "float64")
+    wind = cost.wind_class(montecarlo.plan(config.load(QUICK, COST)))
+    assert wind == "sinusoidal wind, 6 parameters"
     chunk_flights = 3 * 2 * 2 * 4  # strategies x (frequencies per chunk) x seeds x headings
-    cost.record(key, rate=1e3, compile_s=5.0, chunk_flights=chunk_flights * 5, config="x")  # too far from 48
+    cost.record(key, rate=1e3, compile_s=5.0, chunk_flights=chunk_flights * 5, config="x", wind=wind)  # too far from 48
     assert uavwind.estimate(QUICK, COST).rough
-    cost.record(key, rate=2e5, compile_s=7.0, chunk_flights=chunk_flights * 2, config="y")
+    # A measurement of another wind field (e.g. turbulence, far slower per step) is no estimate of this one.
+    cost.record(key, rate=3e4, compile_s=9.0, chunk_flights=chunk_flights, config="t", wind="turbulence wind, 266 parameters")
+    assert uavwind.estimate(QUICK, COST).rough
+    cost.record(key, rate=2e5, compile_s=7.0, chunk_flights=chunk_flights * 2, config="y", wind=wind)
     est = uavwind.estimate(QUICK, COST)
     assert (est.flights, est.trajectory_steps, est.chunks) == (COST_FLIGHTS, COST_FLIGHTS * COST_STEPS, COST_CHUNKS)
     assert not est.rough and "chunks of 96 flights" in est.source

@@ -1,6 +1,6 @@
 """Spectral turbulence (wind/turbulence.py) and sums of fields (wind/composite.py).
 
-Expected values are the standard's (MIL-F-8785C Figure 7 and 3.7.2.3, typed here from the
+Expected values are the standard's (MIL-F-8785C Figure 7 and its low-altitude model, typed here from the
 standard's table as JSBSim's FGWinds lists it) and the closed forms of the von Karman and
 Dryden spectra and correlations, computed here by quadrature; statistics are estimated from
 samples of the field over stated numbers of seeds and points, and their tolerances are

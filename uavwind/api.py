@@ -356,7 +356,7 @@ def sweep(
         from . import cost
 
         cost.record(cost.machine_key(len(montecarlo.devices(devices)), cfg["simulation"]["dtype"]), *rate,
-                    chunk_flights=plan.chunk_flights, config=cfg.source)
+                    chunk_flights=plan.chunk_flights, config=cfg.source, wind=cost.wind_class(plan))
     wall = earlier + time.time() - start  # every call on this directory, when resumed
     template.attrs.update({"wall_time_s": wall, "backend": backend, "computed_chunks": json.dumps(sorted(computed))})
     template.attrs["devices"] = len(montecarlo.devices(devices)) if backend == "local" else "per worker"

@@ -8,7 +8,9 @@ every path: the cost per step does not depend on the flight's length.  Each JAX 
 compiled and run once, then run again for at least ``MIN_TIMED_S``; its time is the median
 of those runs.  The 1200 s flights are then flown once, end to end with their compile, by
 the production path.
-``--quick``: 16 headings x 2 x 1 x 3 = 96 trajectories, 100 s.  The NumPy baseline
+``--quick``: 16 headings x 2 x 1 x 3 = 96 trajectories, 100 s.  The same strategies and
+headings fly 256-mode turbulence (no frequency axis: a third of the trajectories), and the
+wind fields alone are queried in batches of 1,024 points (``_wind_queries``).  The NumPy baseline
 (benchmarks/numpy_baseline.py, a source checkout is needed) is timed on the first 10
 guidance intervals of the same batch and checked against the production path on the
 quick workload's mean powers.
@@ -157,6 +159,47 @@ def _guidance_calls(n=10_000, seconds=2.0):
     return {name: n / float(np.median(t)) for name, t in times.items()}
 
 
+WIND_QUERY_MODES = (64, 256, 1024)
+
+
+def _wind_queries(batch=1024, seconds=1.5) -> dict:
+    """Wind queries per second (wind, 3x3 gradient and time rate at a point), vmapped over a
+    batch of points each in its own realization (as a sweep's flights are): the turbulence
+    at each of ``WIND_QUERY_MODES`` modes and, for scale, the paper's sinusoid.  The fields
+    are timed in turn for ``seconds`` each round and each rate is from its median call."""
+    from .api import problem
+    from .normalization import wind_key
+
+    fields = {f"turbulence_{m}": {"wind.model": "turbulence", "wind.turbulence.modes": m} for m in WIND_QUERY_MODES}
+    fields["sinusoidal"] = {}
+    rng = np.random.default_rng(0)
+    points = jnp.asarray(rng.uniform(-200.0, 200.0, (batch, 3)))  # normalized: tens of miles
+    times_s = jnp.asarray(rng.uniform(0.0, 100.0, batch))
+    keys = jax.vmap(lambda i: wind_key(0, i))(jnp.arange(batch))
+    calls = {}
+    for name, sets in fields.items():
+        prob = problem(config_mod.CONFIG_DIR / "scaneagle.toml", sets)
+        m, spec = prob.wind_model, prob.model.wind
+        params = jax.jit(jax.vmap(lambda k: m.realize(spec, k)))(keys)
+        f = jax.jit(jax.vmap(m.sample))
+        jax.block_until_ready(f(params, points, times_s))  # compile
+        calls[name] = (f, params)
+    times = {name: [] for name in calls}
+    end = time.perf_counter() + seconds * len(calls)
+    while time.perf_counter() < end:
+        for name, (f, params) in calls.items():
+            start = time.perf_counter()
+            jax.block_until_ready(f(params, points, times_s))
+            times[name].append(time.perf_counter() - start)
+    return {name: batch / float(np.median(t)) for name, t in times.items()}
+
+
+def _turbulence_workload(quick: bool, **over):
+    """The production workload's strategies and headings in 256-mode turbulence (moderate,
+    15,000 ft), no other axis."""
+    return _workload(quick, **{"wind.model": "turbulence", "sweep.axes": {}, "sweep.values_per_chunk": 1, **over})
+
+
 def _compile_times(plan):
     """Compile seconds of the production chunk: cold (empty persistent cache), warm (cache hit).
 
@@ -212,6 +255,10 @@ def bench(quick: bool = False) -> dict:
     per = rc["mean_power"].reshape(len(STRATEGIES), -1)
     out["numpy_max_rel_diff_mean_power"] = float(max(np.max(np.abs(run_numpy(check, s) - per[s].ravel()) / np.abs(per[s].ravel())) for s in range(len(STRATEGIES))))
     _say("NumPy agreement checked")
+    out["wind_queries_per_s"] = _wind_queries()
+    _say("wind queries measured")
+    tturb, _ = _timed_chunk(_turbulence_workload(quick, **window), label="production float64, 256-mode turbulence")
+    out["throughput_turbulence"] = _steps(_turbulence_workload(quick, **window)) / tturb
     calls = _guidance_calls()
     out["guidance_calls_per_s_closed_form"] = calls["closed_form"]
     out["guidance_calls_per_s_autodiff"] = calls["autodiff"]
@@ -234,6 +281,7 @@ def bench(quick: bool = False) -> dict:
         "float32": out["throughput_f32"] / prod,
         "autodiff_guidance": out["throughput_autodiff"] / prod,
         "one_device": out["throughput_f64_one_device"] / prod,
+        "turbulence": out["throughput_turbulence"] / prod,
         "guidance_closed_form_over_autodiff": calls["closed_form"] / calls["autodiff"],
     }
     out["targets"] = targets(out)
@@ -306,6 +354,8 @@ def table(r: dict) -> str:
         ("production path, float32", _sci(r["throughput_f32"]), f"{ratio['float32']:.2f}"),
         ("guidance by jax.grad/jax.hessian", _sci(r["throughput_autodiff"]), f"{ratio['autodiff_guidance']:.2f}"),
         (f"NumPy baseline (batch {r['workload']['trajectories']})", _sci(r["throughput_numpy"]), f"{ratio['numpy']:.3f}"),
+        ("production path, float64, 256-mode turbulence (no frequency axis)", _sci(r["throughput_turbulence"]),
+         f"{ratio['turbulence']:.3f}"),
     ]
     if "end_to_end_s" in r:
         paths.append(("production path, 1200 s flights end to end, compile included", _sci(r["throughput_end_to_end"]),
@@ -321,6 +371,12 @@ def table(r: dict) -> str:
     if "end_to_end_s" in r:
         other.append(("1200 s flights end to end, compile included",
                       f"{r['end_to_end_s']:.1f} s for {_sci(r['end_to_end_trajectory_steps'])} trajectory-steps"))
+    queries = r["wind_queries_per_s"]
+    for name, rate in queries.items():
+        modes = name.rpartition("_")[2]
+        what = f"turbulence, {modes} modes" if name.startswith("turbulence_") else name
+        per_mode = f", {1e9 / rate / int(modes):.1f} ns per mode" if name.startswith("turbulence_") else ""
+        other.append((f"wind queries (wind + gradient + rate), {what}", f"{_sci(rate)} queries/s{per_mode}"))
     goals = []
     for name, t in r.get("targets", {}).items():
         text, sense = _TARGET_TEXT.get(name, (name, ""))

@@ -159,7 +159,18 @@ COMPARABLE_CHUNKS = 4.0
 KEPT_PER_MACHINE = 8  # measurements kept per machine key (the newest ones, of distinct chunk sizes)
 
 
-def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: str) -> None:
+def wind_class(plan) -> str:
+    """What a measurement's wind field costs per step, in words: the model and the size of
+    its parameters (a 1,024-mode turbulence costs some 20x a 64-mode one and 100x the
+    sinusoid, so one is no estimate of another)."""
+    import jax
+    import numpy as np
+
+    size = sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(plan.problem.model.wind))
+    return f"{plan.problem.wind_model.name} wind, {size} parameters"
+
+
+def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: str, wind: str = "") -> None:
     """Remember a sweep's measured throughput for the next estimate on this machine.
 
     Args:
@@ -169,6 +180,7 @@ def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: 
         chunk_flights: flights per chunk of the measuring sweep; it replaces an earlier
             measurement of the same chunk size.
         config: the config it measured (for the message).
+        wind: ``wind_class`` of its plan; an estimate uses only measurements of its own.
 
     A failure to write is ignored: the record only improves an estimate.
     """
@@ -177,8 +189,9 @@ def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: 
         return
     data = _read_record()
     entry = {"rate": rate, "compile_s": compile_s, "chunk_flights": chunk_flights, "config": config,
-             "date": datetime.date.today().isoformat()}
-    kept = [e for e in data.get(key, []) if isinstance(e, dict) and e.get("chunk_flights") != chunk_flights]
+             "date": datetime.date.today().isoformat(), "wind": wind}
+    kept = [e for e in data.get(key, []) if isinstance(e, dict)
+            and (e.get("chunk_flights"), e.get("wind", "")) != (chunk_flights, wind)]
     data[key] = (kept + [entry])[-KEPT_PER_MACHINE:]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -189,11 +202,11 @@ def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: 
         pass
 
 
-def lookup(key: str, chunk_flights: int) -> dict | None:
-    """The recorded measurement of ``key`` whose chunk size is nearest ``chunk_flights``,
-    if within ``COMPARABLE_CHUNKS`` of it; else ``None``."""
+def lookup(key: str, chunk_flights: int, wind: str = "") -> dict | None:
+    """The recorded measurement of ``key`` and ``wind`` (``wind_class``) whose chunk size is
+    nearest ``chunk_flights``, if within ``COMPARABLE_CHUNKS`` of it; else ``None``."""
     entries = _read_record().get(key, [])
-    valid = [e for e in entries if _valid(e)] if isinstance(entries, list) else []
+    valid = [e for e in entries if _valid(e) and e.get("wind", "") == wind] if isinstance(entries, list) else []
     if not valid or chunk_flights < 1:
         return None
     ratio = lambda e: max(e["chunk_flights"] / chunk_flights, chunk_flights / e["chunk_flights"])
@@ -228,17 +241,18 @@ def estimate(plan, *, devices: int, done=(), manifest: dict | None = None, notes
     dtype = plan.config["simulation"]["dtype"]
     earlier = _from_manifest(manifest, chunk_steps)
     chunk_flights = plan.chunk_flights
-    mine = lookup(machine_key(devices, dtype), chunk_flights)
+    wind = wind_class(plan)
+    mine = lookup(machine_key(devices, dtype), chunk_flights, wind)
     if earlier is not None:
         rate, compile_s, source, rough = *earlier, False
     elif mine is not None:
         rate, compile_s, rough = float(mine["rate"]), float(mine["compile_s"]), False
         source = (f"measured by an earlier sweep on this machine ({mine.get('config')}, {mine.get('date')}, "
-                  f"{devices} devices, {dtype}, chunks of {mine['chunk_flights']} flights), recorded in {record_path()}")
+                  f"{devices} devices, {dtype}, chunks of {mine['chunk_flights']} flights, {wind}), recorded in {record_path()}")
     else:
         rate, compile_s, rough = DEFAULT_RATE_PER_DEVICE * devices, DEFAULT_COMPILE_S, True
-        source = (f"no sweep with chunks near {chunk_flights} flights measured on this machine yet ({devices} devices, "
-                  f"{dtype}), so a default of "
+        source = (f"no sweep with chunks near {chunk_flights} flights in this wind ({wind}) measured on this machine "
+                  f"yet ({devices} devices, {dtype}), so a default of "
                   f"{_sci(DEFAULT_RATE_PER_DEVICE)} trajectory-steps/s per device and {DEFAULT_COMPILE_S:.0f} s compile")
     return Estimate(
         sizes=tuple(zip(plan.dims, plan.shape)), flights=plan.trajectories, steps_per_flight=steps,

@@ -254,6 +254,9 @@ def benefit_plot(ds):
 
     axes_ = grid_axes(ds)
     x_dim = next((d for d in axes_ if _numeric(ds, d)), None)
+    # Without a numeric axis the first (categorical) one is the x axis, in the config's order.
+    categorical = x_dim is None and bool(axes_)
+    x_dim = axes_[0] if categorical else x_dim
     further = [d for d in axes_ if d != x_dim]
     combos = list(itertools.product(*[range(ds.sizes[d]) for d in further])) or [()]
     names = [s for s in ds["strategy"].values if s != "reference"]
@@ -268,22 +271,29 @@ def benefit_plot(ds):
         note = ", ".join(f"{_label(ds, d)} = {ds[d].values[i]}" for d, i in where.items())
         for ax, measure in zip(row, metrics.MEASURES):
             st = stats[measure].isel(where)
-            x = ds[x_dim].values if x_dim is not None else np.arange(len(names))
+            if x_dim is None:
+                x = np.arange(len(names))
+            else:
+                x = np.arange(ds.sizes[x_dim], dtype=float) if categorical else ds[x_dim].values
             for i, name in enumerate(names):
                 r = st.sel(strategy=name)
                 if x_dim is None:
                     r = r.expand_dims("strategy")
                     clipped |= _intervals(ax, x[i:i + 1], r, name, i, ylim)
                 else:
-                    clipped |= _intervals(ax, dodged(x, i, len(names), _log_scale(x)), r, name, i, ylim)
+                    clipped |= _intervals(ax, dodged(x, i, len(names), not categorical and _log_scale(x)), r, name, i, ylim)
             ax.axhline(0, color="k", lw=0.6)
             empty = not np.isfinite(st["mean"].sel(strategy=names).values).any()
             if empty:  # every flight non-finite (or not computed yet): say so, and give the axis its range
                 _no_data_note(ax)
-                if x_dim is not None and ds.sizes[x_dim] > 1:
+                if x_dim is not None and ds.sizes[x_dim] > 1 and not categorical:
                     ax.set_xlim(np.min(ds[x_dim].values), np.max(ds[x_dim].values))
             if x_dim is None:
                 ax.set_xticks(range(len(names)), names, rotation=20, fontsize=8)
+            elif categorical:
+                ax.set_xticks(range(ds.sizes[x_dim]), [str(v) for v in ds[x_dim].values])
+                ax.set_xlim(-0.5, ds.sizes[x_dim] - 0.5)
+                ax.set_xlabel(_label(ds, x_dim))
             else:
                 if _log_scale(ds[x_dim].values):
                     ax.set_xscale("log")
@@ -301,10 +311,11 @@ def benefit_plot(ds):
 
 def benefit_figure(ds, path_stem):
     """Benefit per strategy with 95 % intervals (error bars) against the sweep's first numeric
-    axis, one panel per measure (the paper's and the energy-corrected one), on one y-range
+    axis (else its first axis, e.g. turbulence intensity, its values in the config's
+    order), one panel per measure (the paper's and the energy-corrected one), on one y-range
     set by the means (an interval that runs off it is marked on the edge); one row of
-    panels per combination of the further axes' values.  Without a numeric axis the
-    strategies are the x axis.  Writes ``path_stem``.png and .pdf; returns the paths."""
+    panels per combination of the further axes' values.  Without any axis the strategies
+    are the x axis.  Writes ``path_stem``.png and .pdf; returns the paths."""
     return _save(benefit_plot(ds), path_stem)
 
 

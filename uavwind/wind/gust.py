@@ -6,7 +6,7 @@ with A the gust velocity at full strength (any direction, vertical included), n 
 horizontal unit vector of the front (``front_direction_deg`` clockwise from north:
 n = (sin a, cos a, 0)), s_0 the start distance and d the gust length.  Shapes f:
 
-* ``one_minus_cosine``: the discrete gust of MIL-F-8785C, sec. 3.7.4: f = 0 for s < 0,
+* ``one_minus_cosine``: the discrete gust of MIL-F-8785C: f = 0 for s < 0,
   (1 - cos(pi s / d)) / 2 for 0 <= s <= d, 1 beyond (rises over d and holds);
 * ``pulse``: the full 1-cosine, (1 - cos(pi s / d)) / 2 for 0 <= s <= 2 d and 0 outside
   (up over d, down over d);

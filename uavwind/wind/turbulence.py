@@ -33,7 +33,7 @@ faster on this CPU).
 
 Intensity and length scale (``standard_turbulence``), h the height above ground [ft]:
 
-* below 1,000 ft (MIL-F-8785C 3.7.2.3, MIL-HDBK-1797 low altitude): sigma_w = 0.1 W20
+* below 1,000 ft (the low-altitude model of MIL-F-8785C and MIL-HDBK-1797): sigma_w = 0.1 W20
   with W20 the wind at 20 ft, 15 / 30 / 45 kt for light / moderate / severe, and L_w = h;
 * above 2,000 ft (MIL-F-8785C Figure 7, the probability-of-exceedance curves, as JSBSim's
   ``FGWinds`` tabulates them): sigma from the curve of probability 1e-2 (light), 1e-3
@@ -70,7 +70,7 @@ INTENSITIES = ("light", "moderate", "severe")
 # a = Gamma(1/3) / (sqrt(pi) Gamma(5/6)) makes the von Karman E11 integrate to sigma^2 exactly.
 VON_KARMAN_A = math.gamma(1.0 / 3.0) / (math.sqrt(math.pi) * math.gamma(5.0 / 6.0))
 
-# MIL-F-8785C 3.7.2.3: W20, the wind speed at 20 ft, per intensity (15 / 30 / 45 kt) [ft/s].
+# MIL-F-8785C low-altitude model: W20, the wind speed at 20 ft, per intensity (15 / 30 / 45 kt) [ft/s].
 W20_FTS = {"light": 25.317, "moderate": 50.634, "severe": 75.951}
 # MIL-F-8785C Figure 7 (the rows of JSBSim's FGWinds POE_Table): sigma [ft/s] against
 # altitude [ft] on the curves of probability of exceedance 1e-2, 1e-3 and 1e-5.
@@ -229,10 +229,11 @@ _STANDARD, _ATMOSPHERE = "standard", "atmosphere"
 ALTITUDE_KEY = "atmosphere.altitude_ft"
 
 KEYS = {
-    "spectrum": choice('spectrum: "von_karman" or "dryden" (MIL-F-8785C)', lambda: list(SPECTRA),
+    "spectrum": choice('turbulence spectrum; "von_karman" or "dryden" (MIL-F-8785C)', lambda: list(SPECTRA),
                        example='"von_karman"', default="von_karman", dim="spectrum"),
-    "intensity": choice('"light", "moderate" or "severe": MIL-F-8785C / MIL-HDBK-1797, W20 = 15 / 30 / 45 kt below '
-                        "1,000 ft, probability of exceedance 1e-2 / 1e-3 / 1e-5 above 2,000 ft", lambda: list(INTENSITIES),
+    "intensity": choice('turbulence intensity; "light", "moderate" or "severe" (MIL-F-8785C / MIL-HDBK-1797: W20 = 15 / '
+                        "30 / 45 kt below 1,000 ft, probability of exceedance 1e-2 / 1e-3 / 1e-5 above 2,000 ft)",
+                        lambda: list(INTENSITIES),
                         example='"moderate"', default="moderate", dim="intensity"),
     "sigma_fts": number_or(_STANDARD, 'standard deviation of each component, or "standard" (from intensity and '
                            "altitude_ft) [ft/s]", 0, lo_open=True, example='"standard"', default=_STANDARD),
