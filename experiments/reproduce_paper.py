@@ -229,7 +229,7 @@ def main(argv=None):
         report = Path(args.report)
         text = report.read_text()
         start = text.find("## Level flight")
-        end = text.index("## Health")
+        end = min(i for i in (text.find(h) for h in (*KEPT, "## Health")) if i >= 0)
         figures(out / "level" / "main", "_level", report.parent / "figures")
         section = "\n".join(level_section(runs)) + "\n"
         report.write_text(text[:start if start >= 0 else end] + section + text[end:])
@@ -332,9 +332,29 @@ def main(argv=None):
               f"Trajectories with any time below V_min: {100 * stall:.1f} %.", "",
               "## Figures", "", "![benefit vs frequency](figures/benefit_vs_frequency.png)", "",
               "![benefit vs heading](figures/benefit_vs_heading.png)", "", "![sample trajectory](figures/trajectory.png)", ""]
-    Path(args.report).write_text("\n".join(lines))
+    text = "\n".join(lines)
+    kept = kept_sections(Path(args.report))
+    if kept:  # sections other scripts write (experiments/realistic_wind.py), before the health section
+        at = text.index("## Health")
+        text = text[:at] + kept + text[at:]
+    Path(args.report).write_text(text)
     print(f"wrote {args.report}")
     return 0
+
+
+KEPT = ("## Realistic wind",)
+
+
+def kept_sections(report: Path) -> str:
+    """The sections of an existing report that other scripts write (``KEPT``), verbatim."""
+    text = report.read_text() if report.exists() else ""
+    out = []
+    for head in KEPT:
+        start = text.find(head)
+        if start >= 0:
+            stop = text.find("\n## ", start + len(head))
+            out.append(text[start:stop + 1 if stop >= 0 else len(text)])
+    return "".join(out)
 
 
 if __name__ == "__main__":

@@ -384,6 +384,32 @@ def test_reproduce_paper_resumes_only_directories_that_exist(tmp_path):
     assert script.keep(tmp_path / "started", False) == {"overwrite": True}
 
 
+def _script(name):
+    import importlib.util
+
+    from conftest import REPO
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
+def test_the_realistic_wind_section_is_written_in_place_and_kept_by_the_paper_report(tmp_path):
+    rw, paper = _script("realistic_wind"), _script("reproduce_paper")
+    report = tmp_path / "REPORT.md"
+    report.write_text("# Reproduction report\n\n## Why\n\nw\n\n## Health\n\nh\n")
+    rw.write_section(report, ["## Realistic wind", "", "first"])
+    text = report.read_text()
+    assert text.index("## Why") < text.index("## Realistic wind") < text.index("first") < text.index("## Health")
+    rw.write_section(report, ["## Realistic wind", "", "second"])  # replaced, not added
+    text = report.read_text()
+    assert text.count("## Realistic wind") == 1 and "first" not in text and "second" in text and "h\n" in text
+    # reproduce_paper.py rewrites the report from its own sweeps and carries this section over verbatim.
+    assert paper.kept_sections(report) == "## Realistic wind\n\nsecond\n"
+    assert paper.kept_sections(tmp_path / "none.md") == ""
+
+
 def test_resume_compares_values_not_their_spelling(reference, tmp_path):
     out = copy_of(reference, tmp_path)
     assert manifest(out)["config"]["simulation"]["duration_s"] == 200.0

@@ -1,0 +1,214 @@
+"""Every strategy in realistic wind: write the "Realistic wind" section of experiments/REPORT.md.
+
+    python experiments/realistic_wind.py --resume          # both sweeps (turbulence: ~40 min here), then the section
+    python experiments/realistic_wind.py --from-results    # the section from --out, no simulation
+
+Sweeps ``configs/turbulence.toml`` (von Karman turbulence of MIL-F-8785C / MIL-HDBK-1797 at
+the three intensities) and ``configs/shear_layer.toml`` (the linear shear layer of dynamic
+soaring, beta from 0 to 0.1 1/s), then writes the benefit of every strategy against
+intensity and shear, both measures, with 95 % intervals over seeds, into the report's
+"Realistic wind" section (replacing it; the rest of the report is kept, and
+``reproduce_paper.py`` keeps this section when it rewrites the others).  The statements
+are made from the numbers; nothing here is tuned.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+import uavwind
+from uavwind import metrics, plots
+from uavwind.variables import key_metadata
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+SECTION = "## Realistic wind"
+NEXT = "## Health"
+MEASURES = (("mean_power", "paper's measure (mean power)"), ("energy_corrected_power", "energy-corrected mean power"))
+
+
+def pct(x):
+    return f"{100 * x:+.2f} %"
+
+
+def ci(row):
+    return f"{pct(float(row['mean']))} [{pct(float(row['ci_low']))}, {pct(float(row['ci_high']))}]"
+
+
+def width(row):
+    return 100 * (float(row["ci_high"]) - float(row["ci_low"]))
+
+
+def run(config: str, out: Path, resume: bool):
+    exists = (out / "manifest.json").exists()
+    return uavwind.sweep(REPO / "configs" / config, out=out, resume=resume and exists, overwrite=not (resume and exists))
+
+
+def turbulence_lines(ds) -> list[str]:
+    names = [s for s in ds["strategy"].values if s != "reference"]
+    levels = [str(v) for v in ds["intensity"].values]
+    cfg = ds.uavwind.config
+    t = cfg["wind.turbulence"]
+    scales = uavwind.problem(REPO / "configs" / "turbulence.toml").scales
+    sigmas = [float(uavwind.problem(REPO / "configs" / "turbulence.toml", {"wind.turbulence.intensity": lv}).model.wind.sigma)
+              * scales.speed_fts for lv in levels]
+    length = float(uavwind.problem(REPO / "configs" / "turbulence.toml").model.wind.length_scale) * scales.length_ft
+    lines = ["### Turbulence: benefit against intensity", "",
+             f"`configs/turbulence.toml`: {t['spectrum']} turbulence, {t['modes']} random Fourier modes over wavelengths "
+             f"{t['min_wavelength_ft']:g} to {t['max_wavelength_ft']:g} ft, carried with a {t['mean_speed_fts']:g} ft/s mean "
+             f"wind; the standard's sigma and L at the density altitude {cfg['atmosphere']['altitude_ft']:g} ft: "
+             + ", ".join(f"{lv} sigma = {s:.1f} ft/s" for lv, s in zip(levels, sigmas)) + f", L = {length:.0f} ft. "
+             f"Grid {ds.sizes['strategy']} strategies x {len(levels)} intensities x {ds.sizes['seed']} seeds x "
+             f"{ds.sizes['heading']} headings, {cfg['simulation']['duration_s']:g} s flights at "
+             f"{1 / cfg['simulation']['dt_s']:g} Hz; wall time {ds.attrs['wall_time_s']:.0f} s on {ds.attrs.get('devices', '?')} "
+             f"CPU devices (shared with other work); versions {ds.attrs['versions']}.", ""]
+    stats = {m: metrics.seed_statistics(metrics.benefit(ds, m)) for m, _ in MEASURES}
+    for measure, title in MEASURES:
+        st = stats[measure]
+        lines += [f"Benefit, {title} (mean over seeds [95 % interval]; interval width in points):", "",
+                  "| strategy | " + " | ".join(levels) + " |", "| --- |" + " --- |" * len(levels)]
+        for s in names:
+            cells = [f"{ci(st.sel(strategy=s, intensity=lv))} ({width(st.sel(strategy=s, intensity=lv)):.2f})" for lv in levels]
+            lines.append(f"| {s} | " + " | ".join(cells) + " |")
+        lines.append("")
+    # Statements from the numbers (energy-corrected: the flights' altitude changes are large here).
+    st = stats["energy_corrected_power"]
+    mean = {(s, lv): float(st["mean"].sel(strategy=s, intensity=lv)) for s in names for lv in levels}
+    hi = {(s, lv): float(st["ci_high"].sel(strategy=s, intensity=lv)) for s in names for lv in levels}
+    lo = {(s, lv): float(st["ci_low"].sel(strategy=s, intensity=lv)) for s in names for lv in levels}
+    wid = {(s, lv): width(st.sel(strategy=s, intensity=lv)) for s in names for lv in levels}
+    gains = [(s, lv) for (s, lv) in mean if lo[s, lv] > 0]
+    losses = [(s, lv) for (s, lv) in mean if hi[s, lv] < 0]
+    best = {lv: max(names, key=lambda s: mean[s, lv]) for lv in levels}
+    narrow = sorted({s for (s, lv) in wid if all(wid[s, v] < 1.0 for v in levels)})
+    wide = sorted({s for s in names if s not in narrow})
+    # The share of the gradient's variance (2 int k^2 E dk, isotropic) in waves shorter than one update's flight.
+    from uavwind.aircraft import v_ref
+    from uavwind.wind import turbulence as T
+
+    prob = uavwind.problem(REPO / "configs" / "turbulence.toml")
+    spec = prob.model.wind
+    reach = float(v_ref(prob.model.aircraft)) * scales.speed_fts * cfg["guidance"]["update_s"]
+    k = np.geomspace(float(spec.shell_edges[0]), float(spec.shell_edges[-1]), 20001)
+    g = k**3 * T.energy_spectrum(k, float(spec.sigma), float(spec.length_scale), float(spec.dryden))  # k^2 E per ln k
+    cut = k > 2 * np.pi / scales.length(reach)
+    short = float(np.trapezoid(g[cut], np.log(k[cut])) / np.trapezoid(g, np.log(k)))
+    ref_alt = ds["final_altitude_ft"].sel(strategy="reference")
+    drift = {lv: float(np.sqrt((ref_alt.sel(intensity=lv) ** 2).mean())) for lv in levels}
+    outside = metrics.outside_envelope(ds)
+    band = (ds["altitude_band_fraction"] > 0)
+    seeds = ds.sizes["seed"]
+    flights = ds.sizes["strategy"] * seeds * ds.sizes["heading"]
+    lines += [
+        "* Energy-corrected, "
+        + ("no strategy gains significantly at any intensity" if not gains
+           else "significant gains: " + ", ".join(f"{s} at {lv} ({pct(mean[s, lv])})" for s, lv in gains))
+        + "; significant losses: "
+        + (", ".join(f"{s} at {lv} ({pct(mean[s, lv])})" for s, lv in losses) if losses else "none") + ". "
+        + "Best strategy per intensity: " + ", ".join(f"{lv} {best[lv]} ({pct(mean[best[lv], lv])})" for lv in levels) + ".",
+        f"* Interval widths (energy-corrected): under 1 point at every intensity for {', '.join(narrow) or 'no strategy'}"
+        + ("; " + ", ".join(f"{s} up to {max(wid[s, v] for v in levels):.1f} points" for s in wide)
+           + f". At this per-seed scatter, 1-point intervals would take about {seeds} x width^2 seeds (e.g. "
+           + ", ".join(f"{s} {seeds * max(wid[s, v] for v in levels) ** 2:.0f}" for s in wide) + "). "
+           + "Where the wide intervals lie wholly below the intervals of every strategy with narrow ones (so the "
+           "ranking does not need them narrower): "
+           + ", ".join(f"{s} at {sum(all(hi[s, v] < lo[n, v] for n in narrow) for v in levels) if narrow else 0}"
+                       f"/{len(levels)} intensities" for s in wide)
+           if wide else "") + ".",
+        "* Why, as far as the numbers say: the guidance samples the wind's gradient at one point every "
+        f"{cfg['guidance']['update_s']:g} s and holds it for the next interval ({reach:.0f} ft of flight at V_ref). "
+        f"In this spectrum {100 * short:.0f} % of the gradient's variance is in waves shorter than that "
+        "(the gradient spectrum k^2 E(k) grows toward the shortest resolved wave), so the held gradient "
+        "describes little of what the aircraft meets next: the main section's finding at short sinusoid "
+        "wavelengths, here at every intensity.",
+        "* Altitude: no strategy here commands the flight path, and the vertical gusts carry the aircraft up and "
+        "down with the air (h' = V sin gamma + W_h): the reference's flights end "
+        + " / ".join(f"{drift[lv]:.0f}" for lv in levels) + " ft (rms) from their start altitude at "
+        + " / ".join(levels) + ". The paper's measure credits altitude lost as a saving and charges altitude gained; only the "
+        "energy-corrected measure, which closes the energy balance, compares the strategies fairly.",
+        f"* Envelope: flights outside it (counted per flight; mostly the altitude band of "
+        f"{cfg['simulation']['envelope_altitude_ft']:g} ft, which the drift above exceeds): "
+        + ", ".join(f"{lv} {int(outside.sel(intensity=lv).sum())} of {flights}" for lv in levels)
+        + f"; beyond the altitude band {int(band.sum())} of {band.size}. Non-finite flights: "
+        f"{int((ds['nonfinite_steps'] > 0).sum())}.",
+        "", "![benefit vs intensity](figures/benefit_vs_intensity.png)", ""]
+    return lines
+
+
+def shear_lines(ds) -> list[str]:
+    names = [s for s in ds["strategy"].values if s != "reference"]
+    betas = ds["shear"].values
+    lines = ["### Shear layer: benefit against shear", "",
+             f"`configs/shear_layer.toml`: the linear shear layer W_x = beta z of dynamic soaring (z the height above "
+             f"ground, {ds.uavwind.config['wind.boundary_layer']['height_ft']:g} ft at the start), sea-level air, "
+             f"beta from {betas[0]:g} to {betas[-1]:g} 1/s, {ds.sizes['heading']} headings, one seed (a deterministic "
+             "field). Benefit over the headings, paper's measure / energy-corrected:", "",
+             "| beta [1/s] | " + " | ".join(names) + " |", "| --- |" + " --- |" * len(names)]
+    ben = {m: metrics.benefit(ds, m).isel(seed=0) for m, _ in MEASURES}
+    for b in betas:
+        cells = [f"{pct(float(ben['mean_power'].sel(strategy=s, shear=b)))} / "
+                 f"{pct(float(ben['energy_corrected_power'].sel(strategy=s, shear=b)))}" for s in names]
+        lines.append(f"| {b:g} | " + " | ".join(cells) + " |")
+    largest = max(abs(float(ben[m].sel(strategy=names).max())) for m in ben)
+    largest = max(largest, max(abs(float(ben[m].sel(strategy=names).min())) for m in ben))
+    alt = float(np.abs(ds["final_altitude_ft"]).max())
+    lines += ["", f"* The largest |benefit| of any strategy at any shear is {100 * largest:.2g} %, and no flight ends more "
+              f"than {alt:.2g} ft from its start altitude. A shear layer's only gradient is dW/dh, and every strategy here "
+              "commands level flight (gamma = 0) and projects the power with the horizontal gradients only, so none "
+              "can harvest it: dynamic soaring needs the flight-path channel (the 3-D guidance issue).", ""]
+    return lines
+
+
+def write_section(report: Path, lines: list[str]):
+    text = report.read_text() if report.exists() else ""
+    section = "\n".join(lines) + "\n"
+    start = text.find(SECTION)
+    end = text.find(NEXT)
+    if start >= 0:
+        stop = text.find("\n## ", start + len(SECTION))
+        text = text[:start] + section + (text[stop + 1:] if stop >= 0 else "")
+    elif end >= 0:
+        text = text[:end] + section + text[end:]
+    else:
+        text = text + "\n" + section
+    report.write_text(text)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(HERE / "results" / "realistic"))
+    ap.add_argument("--report", default=str(HERE / "REPORT.md"))
+    ap.add_argument("--from-results", action="store_true", help="write the section from --out without simulating")
+    ap.add_argument("--resume", action="store_true", help="finish the sweeps in --out; a sweep not started yet is started")
+    args = ap.parse_args(argv)
+    uavwind.setup()
+    out = Path(args.out)
+    runs = {}
+    for name, cfg in (("turbulence", "turbulence.toml"), ("shear_layer", "shear_layer.toml")):
+        runs[name] = uavwind.open_sweep(out / name) if args.from_results else run(cfg, out / name, args.resume)
+    turb = runs["turbulence"]
+    # The coordinate's description by today's code (a sweep stores the one of its own day).
+    long_name, units = key_metadata("wind.turbulence.intensity")
+    turb["intensity"].attrs.update(long_name=long_name, units=units)
+    figs = Path(args.report).parent / "figures"
+    figs.mkdir(exist_ok=True)
+    fig = plots.benefit_plot(turb)
+    fig.savefig(figs / "benefit_vs_intensity.png", dpi=110)
+    plt.close(fig)
+    lines = [SECTION, "",
+             "The paper's strategies in the wind of the flight-simulation standards and of dynamic soaring (issue #13). "
+             "Benefits against the reference flown through the same wind, mean over seeds with 95 % Student-t "
+             "intervals, both measures as above.", ""]
+    lines += turbulence_lines(turb) + shear_lines(runs["shear_layer"])
+    write_section(Path(args.report), lines)
+    print(f"wrote the {SECTION[3:]} section of {args.report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
