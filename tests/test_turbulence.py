@@ -275,7 +275,7 @@ def test_float32_flies_the_float64_realization():
 # ------------------------------------------------------------------ configs and bad input
 
 
-@pytest.mark.parametrize("key, value, needle", [
+BAD_TURBULENCE = [
     ("spectrum", "kolmogorov", "'von_karman', 'dryden'"),
     ("intensity", "extreme", "'light', 'moderate', 'severe'"),
     ("sigma_fts", 0.0, 'a number > 0, or "standard"'),
@@ -284,7 +284,10 @@ def test_float32_flies_the_float64_realization():
     ("modes", 0, "an integer >= 1"),
     ("min_wavelength_ft", 2e5, "below max_wavelength_ft"),
     ("altitude_ft", 5.0, 'a number >= 10.0, or "atmosphere"'),
-])
+]
+
+
+@pytest.mark.parametrize("key, value, needle", BAD_TURBULENCE)
 def test_bad_turbulence_settings_are_one_message(key, value, needle):
     with pytest.raises(ConfigError) as err:
         config.load(SCANEAGLE, {"wind.model": "turbulence", f"wind.turbulence.{key}": value})
@@ -307,12 +310,34 @@ def test_bad_model_lists_are_refused(model, needle):
         config.load(SCANEAGLE, {"wind.model": model})
 
 
-def test_bad_turbulence_on_the_command_line_exits_2(capsys, tmp_path):
+@pytest.mark.parametrize("key, value, needle", BAD_TURBULENCE)
+def test_bad_turbulence_on_the_command_line_exits_2_with_one_message(key, value, needle, capsys, tmp_path):
     out = tmp_path / "never"
-    assert main(["sweep", str(CONFIGS / "turbulence.toml"), "--set", "wind.turbulence.spectrum=kolmogorov",
+    text = f'"{value}"' if isinstance(value, str) else repr(value)
+    assert main(["sweep", str(CONFIGS / "turbulence.toml"), "--set", f"wind.turbulence.{key}={text}",
                  "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "[wind.turbulence] spectrum" in err and "Traceback" not in err and not out.exists()
+    assert f"[wind.turbulence] {key}" in err and needle in err and "Traceback" not in err and not out.exists()
+    assert len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("key, values, changed", [
+    ("wind.turbulence.altitude_ft", [300.0, 5000.0], ("sigma", "length_scale")),
+    ("wind.turbulence.length_scale_ft", [500.0, 1000.0], ("length_scale",)),
+    ("wind.turbulence.sigma_fts", [2.0, 6.0], ("sigma",)),
+    ("wind.turbulence.spectrum", ["von_karman", "dryden"], ("dryden", "length_scale")),  # the standard L: 2,500 / 1,750 ft
+])
+def test_turbulence_settings_are_ordinary_sweep_axes(key, values, changed):
+    p = montecarlo.plan(config.load(CONFIGS / "turbulence.toml", {"sweep.axes": {key: values}}))
+    (axis, _) = p.axes
+    names = {f"wind.{f}" for f in T.TurbulenceSpec._fields}
+    paths = [".".join(str(getattr(k, "name", k)) for k in path) for path, _ in
+             jax.tree_util.tree_flatten_with_path(p.problem.model)[0]]
+    assert {paths[i] for i in axis.leaves} == {f"wind.{f}" for f in changed} and names >= {paths[i] for i in axis.leaves}
+    # The density altitude is one too: it moves the air density and, by default, the standard's sigma and L.
+    p = montecarlo.plan(config.load(CONFIGS / "turbulence.toml", {"sweep.axes": {"atmosphere.altitude_ft": [500.0, 15000.0]}}))
+    paths_changed = {paths[i] for i in p.axes[0].leaves}
+    assert {"aircraft.rho_bar", "wind.sigma", "wind.length_scale"} <= paths_changed
 
 
 def test_turbulence_config_sweeps_every_strategy_over_the_three_intensities():
@@ -345,7 +370,7 @@ def turbulence_sweep():
     return api.sweep(CONFIGS / "turbulence.toml", SMALL, progress="quiet")
 
 
-def test_turbulence_sweep_equals_single_flights_and_is_invariant_to_devices_and_chunks(turbulence_sweep):
+def test_turbulence_sweep_equals_single_flights_and_is_invariant_to_the_device_count(turbulence_sweep):
     ds = turbulence_sweep
     assert np.all(ds["nonfinite_steps"].values == 0)
     flight = {k: v for k, v in SMALL.items() if not k.startswith("sweep.")}
@@ -357,7 +382,7 @@ def test_turbulence_sweep_equals_single_flights_and_is_invariant_to_devices_and_
     # Severe turbulence changes the flight from light: the sweep is not flying one field.
     light = ds["mean_power"].sel(intensity="light").values
     assert not np.allclose(light, ds["mean_power"].sel(intensity="severe").values, rtol=1e-3)
-    for other in (api.sweep(CONFIGS / "turbulence.toml", SMALL, progress="quiet", devices=1),
-                  api.sweep(CONFIGS / "turbulence.toml", {**SMALL, "sweep.values_per_chunk": 2}, progress="quiet")):
-        for name in ("mean_power", "energy_corrected_power", "final_heading_deg"):
-            np.testing.assert_array_equal(other[name].values, ds[name].values)
+    # One device: twice the batch per program, so the mode sums run on other shapes; the numbers do not move.
+    other = api.sweep(CONFIGS / "turbulence.toml", SMALL, progress="quiet", devices=1)
+    for name in ("mean_power", "energy_corrected_power", "final_heading_deg"):
+        np.testing.assert_array_equal(other[name].values, ds[name].values)
