@@ -263,6 +263,21 @@ def test_vmap_over_seeds_equals_a_loop_and_intensity_only_scales_the_field():
     np.testing.assert_allclose(u_sev, u_mod * 22.1 / 8.0, rtol=1e-12)
 
 
+def test_a_realization_vmapped_over_sigma_alone_is_the_single_flights_bit_for_bit():
+    # A sweep over intensity vmaps sigma while L stays one scalar: XLA then reassociated
+    # (constant * sigma^2) * L into sigma^2 * (constant * L), which a single flight never does.
+    spec = _problem({"wind.turbulence.modes": 16, "wind.turbulence.intensity": "severe"}).model.wind
+    sigmas = jnp.stack([spec.sigma * 0.5, spec.sigma])
+    keys = jnp.stack([wind_key(0, i) for i in range(4)])
+    one = jax.jit(T.realize)
+    # The spec is an argument (a closed-over one is constant-folded, another program again).
+    at_sigma = jax.vmap(lambda spec, s, k: T.realize(spec._replace(sigma=s), k), in_axes=(None, 0, 0))
+    batched = jax.jit(at_sigma)(spec, sigmas[jnp.array([1, 1, 1, 1])], keys)
+    for i in range(4):
+        for a, b in zip(one(spec, keys[i]), batched):
+            np.testing.assert_array_equal(a, b[i])
+
+
 def test_float32_flies_the_float64_realization():
     p64 = _problem({"wind.turbulence.modes": 16})
     p32 = _problem({"wind.turbulence.modes": 16, "simulation.dtype": "float32"})
@@ -349,11 +364,12 @@ def test_turbulence_sweep_equals_single_flights_and_is_invariant_to_devices_and_
     ds = turbulence_sweep
     assert np.all(ds["nonfinite_steps"].values == 0)
     flight = {k: v for k, v in SMALL.items() if not k.startswith("sweep.")}
-    r = api.simulate(CONFIGS / "turbulence.toml", {**flight, "guidance.strategy": "airspeed+heading",
-                                                   "simulation.heading_deg": 120.0, "wind.turbulence.intensity": "severe"},
-                     seed_index=1)
-    got = float(ds["mean_power"].sel(strategy="airspeed+heading", intensity="severe", seed=1, heading=120.0))
-    assert math.isclose(got, r.mean_power, rel_tol=1e-12)
+    # Bit for bit (a closed loop amplifies a last-bit difference to 1e-3 in 40 s), at every point.
+    for strategy in SMALL["sweep.strategies"]:
+        for seed, heading in ((0, 0.0), (1, 120.0)):
+            r = api.simulate(CONFIGS / "turbulence.toml", {**flight, "guidance.strategy": strategy, "simulation.heading_deg": heading,
+                                                           "wind.turbulence.intensity": "severe"}, seed_index=seed)
+            assert float(ds["mean_power"].sel(strategy=strategy, intensity="severe", seed=seed, heading=heading)) == r.mean_power
     # Severe turbulence changes the flight from light: the sweep is not flying one field.
     light = ds["mean_power"].sel(intensity="light").values
     assert not np.allclose(light, ds["mean_power"].sel(intensity="severe").values, rtol=1e-3)

@@ -144,8 +144,12 @@ def energy_spectrum(k, sigma, length_scale, dryden):
     ``integral E dk = 3 sigma^2 / 2``.  Works on NumPy and JAX arrays alike."""
     x_vk = VON_KARMAN_A * length_scale * k
     x_dr = length_scale * k
-    von_karman = 55.0 / (9.0 * np.pi) * sigma**2 * length_scale * x_vk**4 / (1.0 + x_vk**2) ** (17.0 / 6.0)
-    dryden_e = 8.0 / np.pi * sigma**2 * length_scale * x_dr**4 / (1.0 + x_dr**2) ** 3
+    # sigma^2 L first, the constant after: XLA rewrites (x * constant) * y into
+    # x * (constant * y) where x is an array and y a broadcast scalar, i.e. in a sweep that
+    # vmaps sigma but not L, never in a single flight (all three scalars): last bits differed.
+    sigma2_l = sigma**2 * length_scale
+    von_karman = sigma2_l * (55.0 / (9.0 * np.pi)) * x_vk**4 / (1.0 + x_vk**2) ** (17.0 / 6.0)
+    dryden_e = sigma2_l * (8.0 / np.pi) * x_dr**4 / (1.0 + x_dr**2) ** 3
     return dryden * dryden_e + (1.0 - dryden) * von_karman
 
 
