@@ -29,6 +29,13 @@ import jax.numpy as jnp
 from ..registry import Registry, no_rules
 
 
+def deterministic(spec, key=None):
+    """``realize`` of a field without random parameters: the realization is the spec
+    itself, whatever the key."""
+    del key
+    return spec
+
+
 def stream(key, name: str):
     """The key a model called ``name`` draws its realization from, given the flight's wind key.
 

@@ -30,7 +30,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from ..settings import choice, number
-from .base import WindModel, WindSample, register
+from .base import WindModel, WindSample, deterministic, register
 
 PROFILES = ("linear", "power", "log")
 
@@ -59,10 +59,7 @@ class BoundaryLayerWind(NamedTuple):
     floor: jnp.ndarray
 
 
-def realize(spec: BoundaryLayerWind, key=None) -> BoundaryLayerWind:
-    """A deterministic field: the realization is the spec itself, whatever the key."""
-    del key
-    return spec
+realize = deterministic  # no random parameters
 
 
 def sample(params: BoundaryLayerWind, position, time) -> WindSample:

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from ..settings import matrix, vector
-from .base import WindModel, WindSample, matvec, register
+from .base import WindModel, WindSample, deterministic, matvec, register
 
 
 class LinearWind(NamedTuple):
@@ -23,10 +23,7 @@ class LinearWind(NamedTuple):
     rate: jnp.ndarray
 
 
-def realize(spec: LinearWind, key=None) -> LinearWind:
-    """A linear field has no random parameters: the realization is the spec itself."""
-    del key
-    return spec
+realize = deterministic  # no random parameters
 
 
 def sample(params: LinearWind, position, time) -> WindSample:
