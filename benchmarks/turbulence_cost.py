@@ -1,0 +1,94 @@
+"""Where a turbulence wind query's time goes: the production kernel against the alternatives
+it replaced, timed side by side in one run (benchmarks/README.md, issue #13).
+
+    python benchmarks/turbulence_cost.py [--modes 256] [--batch 1024] [--rounds 15]
+
+Each variant returns the same WindSample (wind, 3x3 gradient, time rate) of a realization
+per point, vmapped over ``batch`` points each in its own realization, as a sweep's flights
+are; the variants are timed in turn, round after round, and each time is the median of its
+rounds (a shared machine's slow spells hit every variant alike).  Variants:
+
+* ``production``: ``wind.turbulence.sample`` (polynomial sincos, the modes' gradient
+  terms c_n k_n^T formed once per flight);
+* ``libm sincos``: the same with the held libm sine and cosine (``trig.sincos``);
+* ``outer per query``: the same with c_n k_n^T formed at every query;
+* ``first version``: both (libm sincos, outer product per query), the kernel first written;
+* ``no trigonometry``: production with sin and cos replaced by arithmetic (not a wind: the
+  floor the rest of the kernel sets).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import uavwind
+from uavwind import config, normalization
+from uavwind.trig import sincos, sincos_vector
+from uavwind.wind import turbulence as T
+from uavwind.wind.base import WindSample, dot, matvec, tree_sum
+
+
+def kernel(trig, outer_per_query):
+    def sample(p, position, t):
+        carried = position - p.advection * t
+        theta = dot(p.wavevector, carried) + p.phase
+        s, c = trig(theta)
+        velocity = p.mean_velocity + tree_sum(p.amplitude * c[:, None])
+        outer = (p.amplitude[:, :, None] * p.wavevector[:, None, :]).reshape(-1, 9) if outer_per_query else p.outer
+        gradient = -tree_sum(outer * s[:, None]).reshape(3, 3)
+        return WindSample(velocity, gradient, -matvec(gradient, p.advection))
+
+    return sample
+
+
+VARIANTS = {
+    "production": T.sample,
+    "libm sincos": kernel(sincos, False),
+    "outer per query": kernel(sincos_vector, True),
+    "first version": kernel(sincos, True),
+    "no trigonometry": kernel(lambda x: (x, 1.0 - x), False),
+}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--modes", type=int, default=256)
+    ap.add_argument("--batch", type=int, default=1024)
+    ap.add_argument("--rounds", type=int, default=15)
+    args = ap.parse_args(argv)
+    uavwind.setup(devices=1)
+    cfg = config.load(config.CONFIG_DIR / "turbulence.toml", {"wind.turbulence.modes": args.modes})
+    spec = normalization.normalize(cfg).model.wind
+    keys = jax.vmap(lambda i: normalization.wind_key(0, i))(jnp.arange(args.batch))
+    params = jax.jit(jax.vmap(lambda k: T.realize(spec, k)))(keys)
+    rng = np.random.default_rng(0)
+    points = jnp.asarray(rng.uniform(-200.0, 200.0, (args.batch, 3)))
+    times = jnp.asarray(rng.uniform(0.0, 100.0, args.batch))
+    calls = {name: jax.jit(jax.vmap(fn)) for name, fn in VARIANTS.items()}
+    reference = jax.block_until_ready(calls["production"](params, points, times))
+    for name, f in calls.items():
+        out = jax.block_until_ready(f(params, points, times))
+        if name != "no trigonometry":  # every wind variant computes the same field (to round-off)
+            for a, b in zip(out, reference):
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(b))))
+    spent = {name: [] for name in calls}
+    for _ in range(args.rounds):
+        for name, f in calls.items():
+            start = time.perf_counter()
+            jax.block_until_ready(f(params, points, times))
+            spent[name].append(time.perf_counter() - start)
+    base = np.median(spent["production"])
+    print(f"{args.modes} modes, batch {args.batch}, one device, median of {args.rounds} interleaved rounds")
+    print(f"{'variant':18s} {'queries/s':>10s} {'ns/mode':>8s} {'time / production':>18s}")
+    for name, ts in spent.items():
+        t = float(np.median(ts))
+        print(f"{name:18s} {args.batch / t:10.3g} {t / args.batch / args.modes * 1e9:8.1f} {t / base:18.2f}")
+
+
+if __name__ == "__main__":
+    main()
