@@ -84,7 +84,7 @@ class SimulationResult:
         limits = sum(frac > 0 for kind in ("bound", "rate") for frac in h[f"{kind}_fraction"].values())
         power = ", ".join(f"{name}={'None' if v is None else f'{v:.6g}'}" for name, v in
                           (("mean_power", self.mean_power), ("energy_corrected_power", self.energy_corrected_power)))
-        return (f"<SimulationResult {cfg['guidance']['strategy']!r} in {cfg['wind']['model']!r} wind: {power}, "
+        return (f"<SimulationResult {cfg['guidance']['strategy']!r} in {wind_name(cfg)!r} wind: {power}, "
                 f"{flag}, limits active: {limits}>")
 
     def summary(self) -> str:
@@ -92,7 +92,7 @@ class SimulationResult:
         cfg = self.config
         h = self.health
         lines = [
-            f"strategy {cfg['guidance']['strategy']!r}, wind {cfg['wind']['model']!r}, "
+            f"strategy {cfg['guidance']['strategy']!r}, wind {wind_name(cfg)!r}, "
             f"heading {cfg['simulation']['heading_deg']:g} deg, {cfg['simulation']['duration_s']:g} s",
         ]
         if self.mean_power is None:
@@ -181,3 +181,10 @@ def wrap_degrees(deg: float, digits: int) -> float:
 SWEEP_STORE = "results.zarr"
 SUMMARY_CSV = "summary.csv"
 TRAJECTORY_NPZ = "trajectory.npz"
+
+
+def wind_name(cfg) -> str:
+    """The ``[wind] model`` of a config in words: a name, or the names of a sum joined by " + "."""
+    from .config import component_names
+
+    return " + ".join(component_names(cfg, "wind"))
