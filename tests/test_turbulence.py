@@ -113,11 +113,11 @@ def test_low_altitude_and_blend_follow_the_standard():
     # Below 1,000 ft: sigma_w = 0.1 W20 (W20 = 15 / 30 / 45 kt = 25.317 / 50.634 / 75.951 ft/s), L_w = h.
     for intensity, knots in (("light", 15), ("moderate", 30), ("severe", 45)):
         sigma, length = T.standard_turbulence(400.0, intensity, "von_karman")
-        assert sigma == pytest.approx(0.1 * knots * 6076.115 / 3600.0, rel=1e-4) and length == 400.0
+        assert sigma == pytest.approx(0.1 * knots * 1852.0 / 0.3048 / 3600.0, rel=1e-9) and length == 400.0
     # 1,500 ft: halfway between 1,000 ft (low model) and 2,000 ft (Figure 7 between 1,750 and 3,750 ft).
     sigma_2000 = 9.6 + (10.6 - 9.6) * (2000.0 - 1750.0) / (3750.0 - 1750.0)
     sigma, length = T.standard_turbulence(1500.0, "moderate", "dryden")
-    assert sigma == pytest.approx(0.5 * (0.1 * 50.634) + 0.5 * sigma_2000, rel=1e-9)
+    assert sigma == pytest.approx(0.5 * (0.1 * 30 * 1852.0 / 0.3048 / 3600.0) + 0.5 * sigma_2000, rel=1e-9)
     assert length == pytest.approx(0.5 * 1000.0 + 0.5 * 1750.0)
 
 

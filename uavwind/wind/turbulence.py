@@ -70,8 +70,8 @@ INTENSITIES = ("light", "moderate", "severe")
 # a = Gamma(1/3) / (sqrt(pi) Gamma(5/6)) makes the von Karman E11 integrate to sigma^2 exactly.
 VON_KARMAN_A = math.gamma(1.0 / 3.0) / (math.sqrt(math.pi) * math.gamma(5.0 / 6.0))
 
-# MIL-F-8785C low-altitude model: W20, the wind speed at 20 ft, per intensity (15 / 30 / 45 kt) [ft/s].
-W20_FTS = {"light": 25.317, "moderate": 50.634, "severe": 75.951}
+# MIL-F-8785C low-altitude model: W20, the wind speed at 20 ft, per intensity [kt].
+W20_KNOTS = {"light": 15.0, "moderate": 30.0, "severe": 45.0}
 # MIL-F-8785C Figure 7 (the rows of JSBSim's FGWinds POE_Table): sigma [ft/s] against
 # altitude [ft] on the curves of probability of exceedance 1e-2, 1e-3 and 1e-5.
 POE_ALTITUDE_FT = (500.0, 1750.0, 3750.0, 7500.0, 15000.0, 25000.0, 35000.0, 45000.0, 55000.0, 65000.0, 75000.0, 80000.0)
@@ -91,8 +91,10 @@ def standard_turbulence(altitude_ft: float, intensity: str, spectrum: str) -> tu
     if altitude_ft < MIN_ALTITUDE_FT:
         raise ValueError(f"the standard's turbulence is defined from {MIN_ALTITUDE_FT:g} ft above ground")
 
+    from ..normalization import knots_to_fts  # (normalization imports the wind models)
+
     def low(h):
-        return 0.1 * W20_FTS[intensity], h
+        return 0.1 * knots_to_fts(W20_KNOTS[intensity]), h
 
     def high(h):
         return float(np.interp(h, POE_ALTITUDE_FT, POE_SIGMA_FTS[intensity])), HIGH_ALTITUDE_LENGTH_FT[spectrum]
@@ -248,8 +250,10 @@ KEYS = {
                              '10, or "atmosphere" (the density altitude) [ft]', MIN_ALTITUDE_FT,
                              example='"atmosphere"', default=_ATMOSPHERE),
     "modes": integer("number of Fourier modes (one per log-spaced wavenumber shell)", 1, example="256", default=256),
-    "min_wavelength_ft": number("shortest wavelength resolved (the band's upper wavenumber 2 pi / it) [ft]", 0,
-                                lo_open=True, example="10.0", default=10.0),
+    "min_wavelength_ft": number("shortest wavelength resolved (the band's upper wavenumber 2 pi / it); default 8 spans "
+                                "of a 10 ft span, MIL-F-8785C's rotary-gust cutoff pi / (4 b): a point mass feels no "
+                                "shorter wave, and the gradients grow as this shrinks [ft]", 0,
+                                lo_open=True, example="80.0", default=80.0),
     "max_wavelength_ft": number("longest wavelength resolved [ft]", 0, lo_open=True, example="100000.0", default=1.0e5),
     "mean_speed_fts": number("mean wind speed U [ft/s]", 0, example="20.0", default=20.0),
     "mean_direction_deg": number("direction the mean wind blows toward, clockwise from north [deg]", example="0.0",
