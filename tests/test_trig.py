@@ -68,3 +68,48 @@ def test_vmapped_evaluation_is_a_conditional():
     for f in (lambda a: sincos(a)[0] * sincos(a)[1], lambda a: arctan2(0.5, a)):
         optimized = jax.jit(jax.vmap(f)).lower(jnp.ones(8)).compile().as_text()
         assert "conditional(" in optimized
+
+
+# ------------------------------------------------------------------ polynomial sine and cosine
+
+
+def _ulps(got, want):
+    got, want = np.asarray(got, np.float64), np.asarray(want, np.float64)
+    return np.abs(got - want) / np.spacing(np.maximum(np.abs(want), np.finfo(np.float64).tiny))
+
+
+@pytest.mark.parametrize("extent, ulps", [(1.0, 1), (1e3, 1), (2.0**19 * np.pi, 2)])
+def test_polynomial_sincos_is_within_an_ulp_or_two_of_libm(extent, ulps):
+    """Random arguments of both signs (every quadrant), plus the multiples of pi/2 near the
+    range's end, where the reduction is hardest; 1 ulp up to 1e3, 2 beyond (libm's sin and
+    cos, through NumPy, are the reference; both are within half an ulp of the true values)."""
+    from uavwind.trig import sincos_vector
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-extent, extent, 200_000)
+    n = np.floor(extent / (np.pi / 2))
+    x = np.concatenate([x, np.array([n, n - 1, n - 2, -n]) * (np.pi / 2), [0.0, -0.0, np.pi / 4, -np.pi / 4]])
+    s, c = jax.jit(jax.vmap(sincos_vector))(jnp.asarray(x))
+    assert _ulps(s, np.sin(x)).max() <= ulps and _ulps(c, np.cos(x)).max() <= ulps
+    assert np.abs(np.asarray(s) - np.sin(x)).max() <= 1.2e-16 and np.abs(np.asarray(c) - np.cos(x)).max() <= 1.2e-16
+    # The same values without vmap (the held evaluation is only a storage choice).
+    one = jax.jit(sincos_vector)
+    for i in (0, 1, len(x) - 5):
+        assert [float(v) for v in one(jnp.asarray(x[i]))] == [float(s[i]), float(c[i])]
+
+
+def test_polynomial_sincos_refuses_beyond_its_range_and_derives_like_sine():
+    from uavwind.trig import POLY_SINCOS_MAX, sincos_vector
+
+    x = jnp.asarray([POLY_SINCOS_MAX * 1.01, -POLY_SINCOS_MAX * 2, jnp.inf, -jnp.inf, jnp.nan])
+    s, c = jax.vmap(sincos_vector)(x)
+    assert np.all(np.isnan(s)) and np.all(np.isnan(c))  # NaN, which a flight's health counts
+    grid = jnp.linspace(-7.0, 7.0, 29)
+    ds = jax.vmap(jax.grad(lambda v: sincos_vector(v)[0]))(grid)
+    dc = jax.vmap(jax.grad(lambda v: sincos_vector(v)[1]))(grid)
+    np.testing.assert_allclose(ds, np.cos(np.asarray(grid)), rtol=0, atol=2.3e-16)
+    np.testing.assert_allclose(dc, -np.sin(np.asarray(grid)), rtol=0, atol=2.3e-16)
+    # float32 runs libm's (the polynomials are float64's).
+    s32, c32 = jax.vmap(sincos_vector)(jnp.asarray([0.3, 2.0], jnp.float32))
+    assert s32.dtype == jnp.float32
+    np.testing.assert_array_equal(s32, jnp.sin(jnp.asarray([0.3, 2.0], jnp.float32)))

@@ -78,6 +78,29 @@ def test_gradient_and_rate_equal_autodiff(case):
         assert float(np.max(np.abs(rate))) == 0.0
 
 
+def test_the_field_is_its_modes_written_out_and_carried_with_the_mean_wind():
+    """Against the field written here with jnp.cos (not the package's sine): its wind and,
+    by jacfwd, its gradient; and Taylor's hypothesis in both directions: W(r + U t, t) =
+    W(r, 0) when carried, W(r, t) = W(r, 0) when frozen."""
+    prob = _problem({"wind.turbulence.modes": 64})
+    p = T.realize(prob.model.wind, wind_key(2, 3))
+
+    def written_out(r, t):
+        phase = (p.wavevector * (r - p.advection * t)).sum(axis=1) + p.phase
+        return p.mean_velocity + (p.amplitude * jnp.cos(phase)[:, None]).sum(axis=0)
+
+    pos, t = _points(4, 8, 30.0)
+    for r, s in zip(pos, t):
+        sample = T.sample(p, r, s)
+        np.testing.assert_allclose(sample.velocity, written_out(r, s), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(sample.gradient, jax.jacfwd(written_out)(r, s), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(T.sample(p, r + p.mean_velocity * s, s).velocity, T.sample(p, r, 0.0).velocity,
+                                   rtol=0, atol=1e-12)
+    assert float(jnp.linalg.norm(p.advection)) == pytest.approx(20.0 / 134.5)
+    frozen = T.realize(_problem({"wind.turbulence.modes": 64, "wind.turbulence.frozen": True}).model.wind, wind_key(2, 3))
+    np.testing.assert_array_equal(T.sample(frozen, pos[0], 40.0).velocity, T.sample(frozen, pos[0], 0.0).velocity)
+
+
 def test_a_sum_is_the_sum_of_its_terms_each_the_same_realization_as_alone():
     prob = _problem({"wind.turbulence.modes": 32}, ["boundary_layer", "turbulence", "gust"])
     key, where = wind_key(0, 5), jnp.array([0.3, -1.0, 0.2])
@@ -97,9 +120,10 @@ def test_a_sum_is_the_sum_of_its_terms_each_the_same_realization_as_alone():
 
 # ------------------------------------------------------------------ the standard's tables
 
-# MIL-F-8785C Figure 7 at the altitudes it lists [ft]: sigma [ft/s] for 1e-2, 1e-3, 1e-5.
-FIGURE_7 = {500.0: (6.6, 8.6, 15.6), 3750.0: (7.4, 10.6, 23.0), 15000.0: (4.6, 8.0, 22.1), 35000.0: (0.4, 5.0, 16.0),
-            80000.0: (0.0, 0.0, 5.1)}
+# MIL-F-8785C Figure 7 at every altitude it lists [ft]: sigma [ft/s] for 1e-2, 1e-3, 1e-5.
+FIGURE_7 = {500.0: (6.6, 8.6, 15.6), 1750.0: (6.9, 9.6, 17.6), 3750.0: (7.4, 10.6, 23.0), 7500.0: (6.7, 10.1, 23.6),
+            15000.0: (4.6, 8.0, 22.1), 25000.0: (2.7, 6.6, 20.0), 35000.0: (0.4, 5.0, 16.0), 45000.0: (0.0, 4.2, 15.1),
+            55000.0: (0.0, 2.7, 12.1), 65000.0: (0.0, 0.0, 7.9), 75000.0: (0.0, 0.0, 6.2), 80000.0: (0.0, 0.0, 5.1)}
 
 
 @pytest.mark.parametrize("altitude", [a for a in FIGURE_7 if a > 2000.0])
@@ -154,19 +178,22 @@ def _correlation_reference(dryden: bool) -> float:
 
 @pytest.mark.parametrize("spectrum", ["von_karman", "dryden"])
 def test_standard_deviation_and_correlation_at_lag_l(spectrum):
-    """Defaults at 15,000 ft (moderate: sigma 8 ft/s, 256 modes).  100 seeds x 400 pairs of
-    points 40 L apart at random: each seed's estimate of sigma_i^2 scatters by about 20 %
-    (some 50 energetic modes), so the mean over 100 seeds is good to about 2 %, 1 % in sigma;
-    the 3 % bound is 3 standard errors.  The band resolves 99.1 % (von Karman) of the
-    variance: sigma is 0.5 % low by design.  The correlation at lag L (pairs separated by L
-    in a random direction, longitudinal components) scatters by about 0.1 per seed: 0.01
-    over 100 seeds, tolerance 0.04."""
-    prob = _problem({"wind.turbulence.spectrum": spectrum})
+    """15,000 ft, moderate (sigma 8 ft/s, L 2,500 ft), 256 modes over wavelengths from 10 ft:
+    the band resolves 99.1 % (von Karman) and 99.8 % (Dryden) of the variance, so sigma is
+    0.5 % low by design.  100 seeds x 400 points at random: each seed's estimate of sigma_i^2
+    scatters by about 20 % (some 50 energetic modes), so the mean over 100 seeds is good to
+    about 2 %, 1 % in sigma; the 3 % bound is 3 standard errors.  The correlation at lag L
+    (pairs separated by L in a random direction, longitudinal components) scatters by about
+    0.1 per seed: 0.01 over 100 seeds, tolerance 0.04.  With the default band (from 80 ft)
+    the field's sigma is the standard's times the square root of the resolved fraction
+    (``resolved_fraction``, 0.96 von Karman), checked on the same draws."""
+    prob = _problem({"wind.turbulence.spectrum": spectrum, "wind.turbulence.min_wavelength_ft": 10.0})
+    default = _problem({"wind.turbulence.spectrum": spectrum}).model.wind
     spec = prob.model.wind
     sigma, length = float(spec.sigma), float(spec.length_scale)
     assert sigma * prob.scales.speed_fts == pytest.approx(8.0)
     rng = np.random.default_rng(2)
-    squares, products, lag_squares = np.zeros(3), 0.0, 0.0
+    squares, products, lag_squares, default_squares = np.zeros(3), 0.0, 0.0, np.zeros(3)
     seeds, pairs = 100, 400
     for s in range(seeds):
         params = T.realize(spec, wind_key(7, s))
@@ -175,10 +202,15 @@ def test_standard_deviation_and_correlation_at_lag_l(spectrum):
         e /= np.linalg.norm(e, axis=1, keepdims=True)
         u = np.asarray(_velocity_at(params, jnp.asarray(np.concatenate([a, a + length * e])))) - np.asarray(spec.mean_velocity)
         squares += (u[:pairs] ** 2).mean(axis=0)
+        d = np.asarray(_velocity_at(T.realize(default, wind_key(7, s)), jnp.asarray(a))) - np.asarray(default.mean_velocity)
+        default_squares += (d**2).mean(axis=0)
         products += np.mean(np.sum(u[:pairs] * e, axis=1) * np.sum(u[pairs:] * e, axis=1))
         lag_squares += np.mean(np.sum(u[:pairs] * e, axis=1) ** 2)
     component_sigma = np.sqrt(squares / seeds)
     np.testing.assert_allclose(component_sigma / sigma, 1.0, atol=0.03)
+    fraction = T.resolved_fraction(default)
+    assert 0.95 < fraction < 0.995
+    np.testing.assert_allclose(np.sqrt(default_squares / seeds) / sigma, math.sqrt(fraction), atol=0.03)
     assert products / lag_squares == pytest.approx(_correlation_reference(spectrum == "dryden"), abs=0.04)
 
 
@@ -206,18 +238,36 @@ def _line_spectra(spec, seeds, lines, points, spacing):
     return k1, np.concatenate(e11), np.concatenate(e22)
 
 
+def _band_limited(k1, spec, which):
+    """E11 (``which`` 0) or E22 (1) of the band-limited field: the integrals of E(k) from k1
+    to the band's top only (the standard's E11 and E22 integrate to infinity)."""
+    top = float(spec.shell_edges[-1])
+    out = []
+    for k in np.atleast_1d(k1):
+        q = np.geomspace(k, top, 4001)
+        e = T.energy_spectrum(q, float(spec.sigma), float(spec.length_scale), float(spec.dryden))
+        weight = (1 - k**2 / q**2) if which == 0 else 0.5 * (1 + k**2 / q**2)
+        out.append(np.trapezoid(e * weight, np.log(q)))
+    return np.array(out)
+
+
 @pytest.mark.parametrize("spectrum", ["von_karman", "dryden"])
 def test_one_dimensional_spectra_match_the_standard_over_two_decades(spectrum):
-    """Band k L from 0.1 to 200 (128 modes), tested over k1 L from 0.1 to 10 in 3 bins per
-    decade.  A line's spectrum in a bin is the few modes whose projection on the line falls
-    in it; at low k1 these are the energetic modes near k L = 1 seen almost side on, so one
-    line's bin estimate scatters by about 85 %: 40 seeds x 32 lines in random directions
-    give a standard error of about 2.4 % (85 % / sqrt(1280)) for the lower decade, and 40 x
-    12 lines (scattering up to 67 % each, at k1 L = 1 to 2) up to 3.1 % for the upper one;
-    the test computes the standard errors from the lines and asserts they are under 3.5 %.  Biases: the modes
-    above k L = 200 missing from E11 near k1 L = 10 (under 1.5 %), aliasing into the coarse
-    lines (Nyquist 10 / L; under 2 % at k1 L = 1).  The 10 % bound is 3 standard errors
-    above them."""
+    """Band k L from 0.1 to 200 (128 modes).  Over k1 L from 0.1 to 10 (3 bins per decade)
+    the sampled E11 and E22 are compared with the standard's; from 10 to 100, where the
+    band's top (no wave shorter than 2 pi / 200 L) bends them down, with the band-limited
+    field's (the same integrals of E stopped at the band's top).
+
+    A line's spectrum in a bin is the few modes whose projection on the line falls in it; at
+    low k1 these are the energetic modes near k L = 1 seen almost side on, so one line's bin
+    estimate scatters by about 85 %.  Each seed's estimate is the mean of its lines (32
+    coarse, 12 fine, in random directions: nearly independent projections of its modes), and
+    the standard error is that of the 40 seed means, computed here (1.2 to 2.8 % per bin)
+    and asserted under 4 %.
+    Biases against the standard's spectra: the waves above k L = 200 missing from E11 near
+    k1 L = 10 (under 1.5 %), aliasing into the coarse lines (Nyquist 10 / L: under 3 % at k1
+    L = 1 for von Karman, 1.4 % for Dryden; the fine lines' Nyquist, 240 / L, is above every
+    wave).  The 10 % bound is 2.5 standard errors beyond them where the scatter is largest."""
     length_ft = 1000.0
     prob = _problem({"wind.turbulence.spectrum": spectrum, "wind.turbulence.modes": 128,
                      "wind.turbulence.sigma_fts": 5.0, "wind.turbulence.length_scale_ft": length_ft,
@@ -225,21 +275,24 @@ def test_one_dimensional_spectra_match_the_standard_over_two_decades(spectrum):
                      "wind.turbulence.min_wavelength_ft": 2 * math.pi * length_ft / 200.0})
     spec = prob.model.wind
     sigma, length, dryden = float(spec.sigma), float(spec.length_scale), float(spec.dryden)
-    edges = np.geomspace(0.1, 10.0, 7)
-    got = []
-    # Coarse lines (Nyquist 10/L, 1024 points) for the lower decade, fine ones (Nyquist 240/L) for the upper.
-    for (lo, hi), lines, points, nyquist in (((0, 3), 32, 1024, 10.0), ((3, 6), 12, 2048, 240.0)):
-        k1, e11, e22 = _line_spectra(spec, 40, lines, points, math.pi / (nyquist / length))
+    edges = np.geomspace(0.1, 100.0, 10)
+    seeds, got = 40, []
+    # Coarse lines (Nyquist 10/L, 1024 points) for the lowest decade, fine ones (Nyquist 240/L) above it.
+    for (lo, hi), lines, points, nyquist in (((0, 3), 32, 1024, 10.0), ((3, 9), 12, 2048, 240.0)):
+        k1, e11, e22 = _line_spectra(spec, seeds, lines, points, math.pi / (nyquist / length))
         for b in range(lo, hi):
             sel = (k1 * length >= edges[b]) & (k1 * length < edges[b + 1])
             assert sel.sum() >= 3
-            ref11 = T.longitudinal_spectrum(k1[sel], sigma, length, dryden).mean()
-            ref22 = T.lateral_spectrum(k1[sel], sigma, length, dryden).mean()
-            per_line11, per_line22 = e11[:, sel].mean(axis=1) / ref11, e22[:, sel].mean(axis=1) / ref22
-            stderr = max(per_line11.std(), per_line22.std()) / math.sqrt(per_line11.size)
-            got.append((round(edges[b], 3), per_line11.mean(), per_line22.mean(), stderr))
+            if edges[b] < 9.99:
+                ref11 = T.longitudinal_spectrum(k1[sel], sigma, length, dryden).mean()
+                ref22 = T.lateral_spectrum(k1[sel], sigma, length, dryden).mean()
+            else:
+                ref11, ref22 = _band_limited(k1[sel], spec, 0).mean(), _band_limited(k1[sel], spec, 1).mean()
+            per_seed = [(e[:, sel].mean(axis=1) / ref).reshape(seeds, lines).mean(axis=1) for e, ref in ((e11, ref11), (e22, ref22))]
+            stderr = max(np.std(x, ddof=1) for x in per_seed) / math.sqrt(seeds)
+            got.append((round(edges[b], 3), per_seed[0].mean(), per_seed[1].mean(), stderr))
     ratios, stderrs = np.array([g[1:3] for g in got]), np.array([g[3] for g in got])
-    assert np.all(stderrs < 0.035), got
+    assert np.all(stderrs < 0.04), got
     assert np.all(np.abs(ratios - 1.0) < 0.10), got
 
 

@@ -257,7 +257,8 @@ def estimate(plan, *, devices: int, done=(), manifest: dict | None = None, notes
     return Estimate(
         sizes=tuple(zip(plan.dims, plan.shape)), flights=plan.trajectories, steps_per_flight=steps,
         chunks=len(plan.chunks), chunks_to_run=len(todo), steps_to_run=steps_to_run,
-        rate=rate, compile_s=compile_s, source=source, rough=rough, notes=tuple(notes) + _axis_notes(plan),
+        rate=rate, compile_s=compile_s, source=source, rough=rough,
+        notes=tuple(notes) + _axis_notes(plan) + tuple(plan.problem.wind_model.notes(plan.problem.model.wind, plan.problem.scales)),
     )
 
 

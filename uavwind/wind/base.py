@@ -36,6 +36,12 @@ def deterministic(spec, key=None):
     return spec
 
 
+def horizontal_unit(angle):
+    """The horizontal unit vector at ``angle`` [rad] clockwise from north: (sin a, cos a, 0),
+    the convention of headings and of every wind direction here."""
+    return jnp.stack([jnp.sin(angle), jnp.cos(angle), jnp.zeros_like(jnp.asarray(angle))])
+
+
 def stream(key, name: str):
     """The key a model called ``name`` draws its realization from, given the flight's wind key.
 
@@ -112,6 +118,8 @@ class WindModel:
         keys: the ``[wind.NAME]`` table's keys (``config.Key``), in README order.
         check: cross-key rules of the table.
         reads: dotted keys of other sections that ``normalize`` and ``check`` read.
+        notes: ``(spec, scales) -> [line]``: what a user should know of a normalized spec
+            before flying it (printed with a sweep's cost estimate).
     """
 
     name: str
@@ -121,6 +129,7 @@ class WindModel:
     keys: Mapping[str, Any] = field(default_factory=dict)
     check: Callable[[Mapping[str, Any]], list] = no_rules
     reads: tuple = ()
+    notes: Callable[[Any, Any], list] = lambda spec, scales: []
 
 
 WIND_MODELS: Registry[WindModel] = Registry("wind model")

@@ -30,7 +30,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from ..settings import choice, number
-from .base import WindModel, WindSample, deterministic, register
+from .base import WindModel, WindSample, deterministic, horizontal_unit, register
 
 PROFILES = ("linear", "power", "log")
 
@@ -116,7 +116,7 @@ def normalize(table, scales) -> BoundaryLayerWind:
     reference_speed = scales.speed(table["reference_speed_fts"])
     log_speed = reference_speed / math.log(reference_height / floor) if profile == "log" else 0.0
     return BoundaryLayerWind(
-        direction=jnp.asarray([math.sin(angle), math.cos(angle), 0.0]),
+        direction=horizontal_unit(angle),
         height=jnp.asarray(scales.length(table["height_ft"])),
         shear=jnp.asarray(scales.per_time(table["shear_per_s"]) if profile == "linear" else 0.0),
         power_speed=jnp.asarray(reference_speed if profile == "power" else 0.0),

@@ -2,9 +2,11 @@
 
 The wind of a sum is the sum of the terms' winds, and since differentiation is linear its
 gradient and time rate are the sums of theirs, each term's in closed form.  Every term
-realizes itself from the flight's key (each model draws from its own ``base.stream``), so a
-field is the same realization alone and in a sum: comparing a sum with one of its terms is a
-paired comparison.
+realizes itself from the flight's key, so a field is the same realization alone and in a
+sum (comparing a sum with one of its terms is a paired comparison); the models drawn from
+``base.stream`` (all but the paper's sinusoid, which draws from the key itself) have
+streams of their own, so no two terms share draws.  Each term keeps its own settings: a
+turbulence term brings its own mean wind (``mean_speed_fts``) and is carried with it.
 """
 
 from __future__ import annotations
@@ -35,4 +37,7 @@ def sum_of(models: tuple) -> WindModel:
     def normalize(tables, scales):
         return tuple(m.normalize(t, scales) for m, t in zip(models, tables))
 
-    return WindModel("+".join(m.name for m in models), realize, sample, normalize)
+    def notes(specs, scales):
+        return [line for m, s in zip(models, specs) for line in m.notes(s, scales)]
+
+    return WindModel(" + ".join(m.name for m in models), realize, sample, normalize, notes=notes)

@@ -21,7 +21,6 @@ the field vmaps.  The field is frozen: zero time rate.  The shape is an index am
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -29,7 +28,7 @@ import jax.numpy as jnp
 
 from ..settings import choice, number, vector
 from ..trig import sincos
-from .base import WindModel, WindSample, dot, register, stream
+from .base import WindModel, WindSample, dot, horizontal_unit, register, stream
 
 NAME = "gust"
 SHAPES = ("one_minus_cosine", "pulse", "sinusoidal")
@@ -123,7 +122,7 @@ def normalize(table, scales) -> GustSpec:
     angle = scales.angle(table["front_direction_deg"])
     return GustSpec(
         amplitude=jnp.asarray(scales.speed(jnp.asarray(table["amplitude_fts"], float))),
-        direction=jnp.asarray([math.sin(angle), math.cos(angle), 0.0]),
+        direction=horizontal_unit(angle),
         length=jnp.asarray(scales.length(table["length_ft"])),
         start=jnp.asarray(scales.length(table["start_ft"])),
         shape=jnp.asarray(float(SHAPES.index(table["shape"]))),

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from ..settings import number, vector
 from ..trig import sincos
-from .base import WindModel, WindSample, dot, register
+from .base import WindModel, WindSample, dot, horizontal_unit, register
 
 
 class SinusoidalSpec(NamedTuple):
@@ -57,10 +57,6 @@ class SinusoidalWind(NamedTuple):
     phase_psi: jnp.ndarray
 
 
-def _horizontal_unit(angle):
-    return jnp.stack([jnp.sin(angle), jnp.cos(angle), jnp.zeros_like(angle)])
-
-
 def realize(spec: SinusoidalSpec, key) -> SinusoidalWind:
     """Draw one realization from ``key``; the draws do not depend on ``spec.frequency``."""
     dtype = jnp.result_type(spec.frequency)
@@ -75,8 +71,8 @@ def realize(spec: SinusoidalSpec, key) -> SinusoidalWind:
         eps_psi=spec.eps_psi,
         frequency=spec.frequency,
         phase_rate=spec.phase_rate,
-        direction_m=_horizontal_unit(two_pi * u[2]),
-        direction_psi=_horizontal_unit(two_pi * u[3]),
+        direction_m=horizontal_unit(two_pi * u[2]),
+        direction_psi=horizontal_unit(two_pi * u[3]),
         phase_m=two_pi * u[4],
         phase_psi=two_pi * u[5],
     )

@@ -60,8 +60,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..settings import boolean, choice, integer, number, number_or
-from ..trig import sincos_vector
-from .base import WindModel, WindSample, dot, matvec, register, stream, tree_sum
+from ..trig import POLY_SINCOS_MAX, sincos_vector
+from .base import WindModel, WindSample, dot, horizontal_unit, matvec, register, stream, tree_sum
 
 NAME = "turbulence"
 SPECTRA = ("von_karman", "dryden")
@@ -233,6 +233,7 @@ def sample(params: TurbulenceField, position, time) -> WindSample:
 
 _STANDARD, _ATMOSPHERE = "standard", "atmosphere"
 ALTITUDE_KEY = "atmosphere.altitude_ft"
+READS = (ALTITUDE_KEY, "simulation.duration_s", "aircraft.v_max_fts")
 
 KEYS = {
     "spectrum": choice('turbulence spectrum; "von_karman" or "dryden" (MIL-F-8785C)', lambda: list(SPECTRA),
@@ -274,6 +275,14 @@ def check(table) -> list:
     if table["min_wavelength_ft"] >= table["max_wavelength_ft"]:
         problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
                          f"below max_wavelength_ft = {table['max_wavelength_ft']}"))
+    # The phases k . (r - U_a t) stay inside sincos_vector's range: a bound on the distance
+    # flown relative to the air mass, twice V_max plus the mean wind, for the whole flight.
+    reach_ft = (2.0 * table["aircraft.v_max_fts"] + table["mean_speed_fts"]) * table["simulation.duration_s"]
+    if 2.0 * np.pi / table["min_wavelength_ft"] * reach_ft + 2.0 * np.pi >= POLY_SINCOS_MAX:
+        shortest = 2.0 * np.pi * reach_ft / (POLY_SINCOS_MAX - 2.0 * np.pi)
+        problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
+                         f"at least {shortest:.3g} ft for a {table['simulation.duration_s']:g} s flight (the phases of "
+                         "shorter waves leave the range of the polynomial sine, |phase| < 2^19 pi)"))
     uses_standard = _STANDARD in (table["sigma_fts"], table["length_scale_ft"])
     if uses_standard and table["altitude_ft"] == _ATMOSPHERE and table[ALTITUDE_KEY] < MIN_ALTITUDE_FT:
         problems.append(("altitude_ft", _ATMOSPHERE,
@@ -293,7 +302,7 @@ def normalize(table, scales) -> TurbulenceSpec:
     k_lo = scales.frequency(2.0 * np.pi / table["max_wavelength_ft"])
     k_hi = scales.frequency(2.0 * np.pi / table["min_wavelength_ft"])
     direction = scales.angle(table["mean_direction_deg"])
-    mean = scales.speed(table["mean_speed_fts"]) * np.array([np.sin(direction), np.cos(direction), 0.0])
+    mean = scales.speed(table["mean_speed_fts"]) * np.asarray(horizontal_unit(direction))
     return TurbulenceSpec(
         sigma=jnp.asarray(scales.speed(float(sigma))),
         length_scale=jnp.asarray(scales.length(float(length))),
@@ -304,4 +313,19 @@ def normalize(table, scales) -> TurbulenceSpec:
     )
 
 
-TURBULENCE = register(WindModel(NAME, realize, sample, normalize, KEYS, check, reads=(ALTITUDE_KEY,)))
+RESOLVED_NOTE_BELOW = 0.95
+
+
+def notes(spec: TurbulenceSpec, scales) -> list:
+    """A line when the band resolves under 95 % of the standard's variance (e.g. near the
+    ground, where L = h is short against ``min_wavelength_ft``)."""
+    fraction = resolved_fraction(spec)
+    if fraction >= RESOLVED_NOTE_BELOW:
+        return []
+    sigma = float(scales.to_fts(spec.sigma))
+    return [f"note: [wind.turbulence] the band resolves {100 * fraction:.0f} % of the variance of sigma = {sigma:.2f} ft/s "
+            f"(L = {float(scales.to_feet(spec.length_scale)):.0f} ft): the field's sigma is {100 * math.sqrt(fraction):.0f} % "
+            "of it; a lower min_wavelength_ft resolves more (and steepens the gradients)"]
+
+
+TURBULENCE = register(WindModel(NAME, realize, sample, normalize, KEYS, check, reads=READS, notes=notes))
