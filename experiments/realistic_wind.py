@@ -23,7 +23,9 @@ import numpy as np
 
 import uavwind
 from uavwind import metrics, plots
+from uavwind.aircraft import v_ref
 from uavwind.variables import key_metadata
+from uavwind.wind import turbulence as T
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -52,15 +54,16 @@ def run(config: str, out: Path, resume: bool):
 def turbulence_lines(ds) -> list[str]:
     names = [s for s in ds["strategy"].values if s != "reference"]
     levels = [str(v) for v in ds["intensity"].values]
-    cfg = ds.uavwind.config
+    cfg = ds.uavwind.config  # the sweep's own resolved config, not today's file
     t = cfg["wind.turbulence"]
-    scales = uavwind.problem(REPO / "configs" / "turbulence.toml").scales
-    sigmas = [float(uavwind.problem(REPO / "configs" / "turbulence.toml", {"wind.turbulence.intensity": lv}).model.wind.sigma)
-              * scales.speed_fts for lv in levels]
-    length = float(uavwind.problem(REPO / "configs" / "turbulence.toml").model.wind.length_scale) * scales.length_ft
+    prob = uavwind.problem(cfg)
+    scales = prob.scales
+    sigmas = [float(scales.to_fts(uavwind.problem(cfg, {"wind.turbulence.intensity": lv}).model.wind.sigma)) for lv in levels]
+    length = float(scales.to_feet(prob.model.wind.length_scale))
+    resolved = T.resolved_fraction(prob.model.wind)
     lines = ["### Turbulence: benefit against intensity", "",
              f"`configs/turbulence.toml`: {t['spectrum']} turbulence, {t['modes']} random Fourier modes over wavelengths "
-             f"{t['min_wavelength_ft']:g} to {t['max_wavelength_ft']:g} ft, carried with a {t['mean_speed_fts']:g} ft/s mean "
+             f"{t['min_wavelength_ft']:g} to {t['max_wavelength_ft']:g} ft ({100 * resolved:.1f} % of the variance), carried with a {t['mean_speed_fts']:g} ft/s mean "
              f"wind; the standard's sigma and L at the density altitude {cfg['atmosphere']['altitude_ft']:g} ft: "
              + ", ".join(f"{lv} sigma = {s:.1f} ft/s" for lv, s in zip(levels, sigmas)) + f", L = {length:.0f} ft. "
              f"Grid {ds.sizes['strategy']} strategies x {len(levels)} intensities x {ds.sizes['seed']} seeds x "
@@ -88,12 +91,8 @@ def turbulence_lines(ds) -> list[str]:
     narrow = sorted({s for (s, lv) in wid if all(wid[s, v] < 1.0 for v in levels)})
     wide = sorted({s for s in names if s not in narrow})
     # The share of the gradient's variance (2 int k^2 E dk, isotropic) in waves shorter than one update's flight.
-    from uavwind.aircraft import v_ref
-    from uavwind.wind import turbulence as T
-
-    prob = uavwind.problem(REPO / "configs" / "turbulence.toml")
     spec = prob.model.wind
-    reach = float(v_ref(prob.model.aircraft)) * scales.speed_fts * cfg["guidance"]["update_s"]
+    reach = float(scales.to_fts(v_ref(prob.model.aircraft))) * cfg["guidance"]["update_s"]
     k = np.geomspace(float(spec.shell_edges[0]), float(spec.shell_edges[-1]), 20001)
     g = k**3 * T.energy_spectrum(k, float(spec.sigma), float(spec.length_scale), float(spec.dryden))  # k^2 E per ln k
     cut = k > 2 * np.pi / scales.length(reach)
@@ -158,9 +157,11 @@ def shear_lines(ds) -> list[str]:
     largest = max(largest, max(abs(float(ben[m].sel(strategy=names).min())) for m in ben))
     alt = float(np.abs(ds["final_altitude_ft"]).max())
     lines += ["", f"* The largest |benefit| of any strategy at any shear is {100 * largest:.2g} %, and no flight ends more "
-              f"than {alt:.2g} ft from its start altitude. A shear layer's only gradient is dW/dh, and every strategy here "
-              "commands level flight (gamma = 0) and projects the power with the horizontal gradients only, so none "
-              "can harvest it: dynamic soaring needs the flight-path channel (the 3-D guidance issue).", ""]
+              f"than {alt:.2g} ft from its start altitude."
+              + (" A shear layer's only gradient is dW/dh, and every strategy here commands level flight (gamma = 0) "
+                 "and projects the power with the horizontal gradients only, so none harvests it: dynamic soaring "
+                 "needs the flight-path channel (the 3-D guidance issue)." if largest < 1e-3 else
+                 " Some strategy changes the power by 0.1 % or more: see the table."), ""]
     return lines
 
 

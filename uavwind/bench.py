@@ -174,7 +174,7 @@ def _wind_queries(batch=1024, seconds=1.5) -> dict:
     fields["sinusoidal"] = {}
     rng = np.random.default_rng(0)
     points = jnp.asarray(rng.uniform(-200.0, 200.0, (batch, 3)))  # normalized: tens of miles
-    times_s = jnp.asarray(rng.uniform(0.0, 100.0, batch))
+    times = jnp.asarray(rng.uniform(0.0, 100.0, batch))  # normalized
     keys = jax.vmap(lambda i: wind_key(0, i))(jnp.arange(batch))
     calls = {}
     for name, sets in fields.items():
@@ -182,16 +182,16 @@ def _wind_queries(batch=1024, seconds=1.5) -> dict:
         m, spec = prob.wind_model, prob.model.wind
         params = jax.jit(jax.vmap(lambda k: m.realize(spec, k)))(keys)
         f = jax.jit(jax.vmap(m.sample))
-        jax.block_until_ready(f(params, points, times_s))  # compile
+        jax.block_until_ready(f(params, points, times))  # compile
         calls[name] = (f, params)
-    times = {name: [] for name in calls}
+    spent = {name: [] for name in calls}
     end = time.perf_counter() + seconds * len(calls)
     while time.perf_counter() < end:
         for name, (f, params) in calls.items():
             start = time.perf_counter()
-            jax.block_until_ready(f(params, points, times_s))
-            times[name].append(time.perf_counter() - start)
-    return {name: batch / float(np.median(t)) for name, t in times.items()}
+            jax.block_until_ready(f(params, points, times))
+            spent[name].append(time.perf_counter() - start)
+    return {name: batch / float(np.median(t)) for name, t in spent.items()}
 
 
 def _turbulence_workload(quick: bool, **over):

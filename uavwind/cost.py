@@ -190,8 +190,9 @@ def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: 
     data = _read_record()
     entry = {"rate": rate, "compile_s": compile_s, "chunk_flights": chunk_flights, "config": config,
              "date": datetime.date.today().isoformat(), "wind": wind}
-    kept = [e for e in data.get(key, []) if isinstance(e, dict)
-            and (e.get("chunk_flights"), e.get("wind", "")) != (chunk_flights, wind)]
+    # Entries from before the wind field was recorded ("wind" missing) match no estimate: dropped.
+    kept = [e for e in data.get(key, []) if isinstance(e, dict) and "wind" in e
+            and (e.get("chunk_flights"), e.get("wind")) != (chunk_flights, wind)]
     data[key] = (kept + [entry])[-KEPT_PER_MACHINE:]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -35,11 +35,12 @@ Intensity and length scale (``standard_turbulence``), h the height above ground 
 
 * below 1,000 ft (the low-altitude model of MIL-F-8785C and MIL-HDBK-1797): sigma_w = 0.1 W20
   with W20 the wind at 20 ft, 15 / 30 / 45 kt for light / moderate / severe, and L_w = h;
-* above 2,000 ft (MIL-F-8785C Figure 7, the probability-of-exceedance curves, as JSBSim's
-  ``FGWinds`` tabulates them): sigma from the curve of probability 1e-2 (light), 1e-3
+* above 2,000 ft (MIL-F-8785C Figure 7, the probability-of-exceedance curves, with the
+  values JSBSim's ``FGWinds`` tabulates): sigma from the curve of probability 1e-2 (light), 1e-3
   (moderate) or 1e-5 (severe), interpolated linearly in altitude; L = 2,500 ft (von Karman)
   or 1,750 ft (Dryden), isotropic;
-* between, both blended linearly in h from their values at 1,000 and 2,000 ft.
+* between, both blended linearly in h from their values at 1,000 and 2,000 ft (MATLAB's
+  Aerospace Toolbox form; JSBSim blends toward the table's value at the current h instead).
 
 Departure from the standard, below 2,000 ft: there the standard's turbulence is
 anisotropic (sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4 and L_u = L_v =
@@ -189,7 +190,8 @@ def realize(spec: TurbulenceSpec, key) -> TurbulenceField:
     """
     dtype = jnp.result_type(spec.sigma)
     modes = spec.shell_edges.shape[0] - 1
-    # Drawn in float64 whatever the run dtype, so float32 and float64 fly the same realization.
+    # Drawn in float64 whatever the run dtype, so float32 and float64 fly the same realization (to
+    # float32 rounding: the spec's band, sigma and L arrive in the run dtype).
     u = jax.random.uniform(stream(key, NAME), (modes, 5), dtype=jnp.float64)
     edges = spec.shell_edges.astype(jnp.float64)
     log_lo, log_hi = jnp.log(edges[:-1]), jnp.log(edges[1:])
