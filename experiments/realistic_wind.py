@@ -46,9 +46,15 @@ def width(row):
     return 100 * (float(row["ci_high"]) - float(row["ci_low"]))
 
 
-def run(config: str, out: Path, resume: bool):
+# The same flights with waves down to 10 ft (the main grid's band stops at 80 ft), at one intensity.
+SHORT_WAVES = {"wind.turbulence.min_wavelength_ft": 10.0, "sweep.axes": {"wind.turbulence.intensity": ["moderate"]},
+               "sweep.seeds": 8}
+
+
+def run(config: str, out: Path, resume: bool, overrides=None):
     exists = (out / "manifest.json").exists()
-    return uavwind.sweep(REPO / "configs" / config, out=out, resume=resume and exists, overwrite=not (resume and exists))
+    return uavwind.sweep(REPO / "configs" / config, overrides or {}, out=out, resume=resume and exists,
+                         overwrite=not (resume and exists))
 
 
 def turbulence_lines(ds) -> list[str]:
@@ -139,6 +145,28 @@ def turbulence_lines(ds) -> list[str]:
     return lines
 
 
+def short_wave_lines(main, short) -> list[str]:
+    """The benefit at one intensity with the band down to 10 ft beside the main grid's."""
+    level = str(short["intensity"].values[0])
+    names = [s for s in main["strategy"].values if s != "reference"]
+    lam = (main.uavwind.config["wind.turbulence"]["min_wavelength_ft"], short.uavwind.config["wind.turbulence"]["min_wavelength_ft"])
+    st = {which: {m: metrics.seed_statistics(metrics.benefit(ds.sel(intensity=[level]), m)).isel(intensity=0)
+                  for m, _ in MEASURES} for which, ds in (("main", main), ("short", short))}
+    lines = [f"Sensitivity to the band: {level} turbulence with waves down to {lam[1]:g} ft ({short.sizes['seed']} seeds) "
+             f"beside the main grid's {lam[0]:g} ft ({main.sizes['seed']} seeds), energy-corrected / paper's measure:", "",
+             f"| strategy | from {lam[0]:g} ft, energy-corrected | from {lam[1]:g} ft, energy-corrected | "
+             f"from {lam[0]:g} ft, paper's | from {lam[1]:g} ft, paper's |", "| --- | --- | --- | --- | --- |"]
+    for s in names:
+        cells = [ci(st[w][m].sel(strategy=s)) for m in ("energy_corrected_power", "mean_power") for w in ("main", "short")]
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    e = {w: {s: float(st[w]["energy_corrected_power"]["mean"].sel(strategy=s)) for s in names} for w in st}
+    worse = [s for s in names if e["short"][s] < e["main"][s]]
+    lines += ["", f"* With the shorter waves (steeper gradients, the same variance to within a few per cent) "
+              f"{len(worse)} of {len(names)} strategies do worse energy-corrected"
+              + (f" ({', '.join(worse)})" if worse else "") + ".", ""]
+    return lines
+
+
 def shear_lines(ds) -> list[str]:
     names = [s for s in ds["strategy"].values if s != "reference"]
     betas = ds["shear"].values
@@ -190,8 +218,9 @@ def main(argv=None):
     uavwind.setup()
     out = Path(args.out)
     runs = {}
-    for name, cfg in (("turbulence", "turbulence.toml"), ("shear_layer", "shear_layer.toml")):
-        runs[name] = uavwind.open_sweep(out / name) if args.from_results else run(cfg, out / name, args.resume)
+    for name, cfg, over in (("turbulence", "turbulence.toml", None), ("turbulence_short_waves", "turbulence.toml", SHORT_WAVES),
+                            ("shear_layer", "shear_layer.toml", None)):
+        runs[name] = uavwind.open_sweep(out / name) if args.from_results else run(cfg, out / name, args.resume, over)
     turb = runs["turbulence"]
     # The coordinate's description by today's code (a sweep stores the one of its own day).
     long_name, units = key_metadata("wind.turbulence.intensity")
@@ -205,7 +234,7 @@ def main(argv=None):
              "The paper's strategies in the wind of the flight-simulation standards and of dynamic soaring (issue #13). "
              "Benefits against the reference flown through the same wind, mean over seeds with 95 % Student-t "
              "intervals, both measures as above.", ""]
-    lines += turbulence_lines(turb) + shear_lines(runs["shear_layer"])
+    lines += turbulence_lines(turb) + short_wave_lines(turb, runs["turbulence_short_waves"]) + shear_lines(runs["shear_layer"])
     write_section(Path(args.report), lines)
     print(f"wrote the {SECTION[3:]} section of {args.report}")
     return 0
