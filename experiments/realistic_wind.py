@@ -15,6 +15,7 @@ are made from the numbers; nothing here is tuned.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -22,7 +23,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import uavwind
-from uavwind import metrics, plots
+from uavwind import metrics, montecarlo, plots, store
 from uavwind.aircraft import v_ref
 from uavwind.variables import key_metadata
 from uavwind.wind import turbulence as T
@@ -52,9 +53,19 @@ SHORT_WAVES = {"wind.turbulence.min_wavelength_ft": 10.0, "sweep.axes": {"wind.t
 
 
 def run(config: str, out: Path, resume: bool, overrides=None):
-    exists = (out / "manifest.json").exists()
-    return uavwind.sweep(REPO / "configs" / config, overrides or {}, out=out, resume=resume and exists,
-                         overwrite=not (resume and exists))
+    """The sweep of ``config`` in ``out``: with ``resume``, a finished one is opened as it is
+    (whatever code wrote it: ``--resume`` would refuse a changed code even with nothing left
+    to compute), an unfinished one finished and a missing one started."""
+    path = REPO / "configs" / config
+    manifest = out / "manifest.json"
+    if resume and manifest.exists():
+        cfg = uavwind.config.load(path, overrides or {})
+        written = json.loads(manifest.read_text())
+        same = written.get("config_hash") == store.config_hash(cfg.to_dict())
+        if same and len(written.get("chunks", {})) == len(montecarlo.plan(cfg).chunks):
+            return uavwind.open_sweep(out)
+    exists = manifest.exists()
+    return uavwind.sweep(path, overrides or {}, out=out, resume=resume and exists, overwrite=not (resume and exists))
 
 
 def turbulence_lines(ds) -> list[str]:
