@@ -19,7 +19,7 @@ import pytest
 from uavwind import api, config, montecarlo, normalization, wind
 from uavwind.cli import main
 from uavwind.config import ConfigError
-from uavwind.normalization import wind_key
+from uavwind.normalization import Scales, wind_key
 from uavwind.wind import turbulence as T
 
 from conftest import CONFIGS
@@ -90,12 +90,11 @@ def test_the_field_is_its_modes_written_out_and_carried_with_the_mean_wind():
         return p.mean_velocity + (p.amplitude * jnp.cos(phase)[:, None]).sum(axis=0)
 
     pos, t = _points(4, 8, 30.0)
-    for r, s in zip(pos, t):
-        sample = T.sample(p, r, s)
-        np.testing.assert_allclose(sample.velocity, written_out(r, s), rtol=0, atol=1e-13)
-        np.testing.assert_allclose(sample.gradient, jax.jacfwd(written_out)(r, s), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(T.sample(p, r + p.mean_velocity * s, s).velocity, T.sample(p, r, 0.0).velocity,
-                                   rtol=0, atol=1e-12)
+    sample = jax.jit(jax.vmap(lambda r, s: T.sample(p, r, s)))(pos, t)
+    np.testing.assert_allclose(sample.velocity, jax.vmap(written_out)(pos, t), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(sample.gradient, jax.jit(jax.vmap(jax.jacfwd(written_out)))(pos, t), rtol=0, atol=1e-12)
+    carried = jax.jit(jax.vmap(lambda r, s: T.sample(p, r + p.mean_velocity * s, s).velocity))(pos, t)
+    np.testing.assert_allclose(carried, jax.jit(jax.vmap(lambda r: T.sample(p, r, 0.0).velocity))(pos), rtol=0, atol=1e-12)
     assert float(jnp.linalg.norm(p.advection)) == pytest.approx(20.0 / 134.5)
     frozen = T.realize(_problem({"wind.turbulence.modes": 64, "wind.turbulence.frozen": True}).model.wind, wind_key(2, 3))
     np.testing.assert_array_equal(T.sample(frozen, pos[0], 40.0).velocity, T.sample(frozen, pos[0], 0.0).velocity)
@@ -130,17 +129,17 @@ FIGURE_7 = {500.0: (6.6, 8.6, 15.6), 1750.0: (6.9, 9.6, 17.6), 3750.0: (7.4, 10.
 def test_high_altitude_intensities_are_the_standards_table(altitude):
     for intensity, expected in zip(("light", "moderate", "severe"), FIGURE_7[altitude]):
         for spectrum, length in (("von_karman", 2500.0), ("dryden", 1750.0)):
-            assert T.standard_turbulence(altitude, intensity, spectrum) == pytest.approx((expected, length), abs=1e-12)
+            assert T.standard_turbulence(altitude, intensity, spectrum, Scales) == pytest.approx((expected, length), abs=1e-12)
 
 
 def test_low_altitude_and_blend_follow_the_standard():
     # Below 1,000 ft: sigma_w = 0.1 W20 (W20 = 15 / 30 / 45 kt = 25.317 / 50.634 / 75.951 ft/s), L_w = h.
     for intensity, knots in (("light", 15), ("moderate", 30), ("severe", 45)):
-        sigma, length = T.standard_turbulence(400.0, intensity, "von_karman")
+        sigma, length = T.standard_turbulence(400.0, intensity, "von_karman", Scales)
         assert sigma == pytest.approx(0.1 * knots * 1852.0 / 0.3048 / 3600.0, rel=1e-9) and length == 400.0
     # 1,500 ft: halfway between 1,000 ft (low model) and 2,000 ft (Figure 7 between 1,750 and 3,750 ft).
     sigma_2000 = 9.6 + (10.6 - 9.6) * (2000.0 - 1750.0) / (3750.0 - 1750.0)
-    sigma, length = T.standard_turbulence(1500.0, "moderate", "dryden")
+    sigma, length = T.standard_turbulence(1500.0, "moderate", "dryden", Scales)
     assert sigma == pytest.approx(0.5 * (0.1 * 30 * 1852.0 / 0.3048 / 3600.0) + 0.5 * sigma_2000, rel=1e-9)
     assert length == pytest.approx(0.5 * 1000.0 + 0.5 * 1750.0)
 

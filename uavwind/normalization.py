@@ -30,11 +30,6 @@ from .tracking import TrackingGains
 
 GRAVITY_FTS2 = 32.174
 FTS_PER_KNOT = 1852.0 / 0.3048 / 3600.0  # the international nautical mile, 1852 m
-
-
-def knots_to_fts(knots):
-    """A speed of a standard's table [kt] -> ft/s (e.g. MIL-F-8785C's W20)."""
-    return knots * FTS_PER_KNOT
 FT_LBF_PER_S_PER_HP = 550.0
 
 # ISA troposphere (US units): sea-level temperature, lapse rate, density, g/(L R), Earth radius.
@@ -96,6 +91,11 @@ class Scales:
     def acceleration(self, fts2):
         """dW/dt [ft/s^2] -> normalized (divide by g)."""
         return fts2 / self.gravity_fts2
+
+    @staticmethod
+    def knots_to_fts(knots):
+        """A speed of a standard's table [kt] -> ft/s (e.g. MIL-F-8785C's W20)."""
+        return knots * FTS_PER_KNOT
 
     @staticmethod
     def angle(degrees: float) -> float:

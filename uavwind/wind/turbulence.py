@@ -86,16 +86,15 @@ LOW_ALTITUDE_FT, HIGH_ALTITUDE_FT = 1000.0, 2000.0
 MIN_ALTITUDE_FT = 10.0  # the low-altitude model's lower limit (L_w = h)
 
 
-def standard_turbulence(altitude_ft: float, intensity: str, spectrum: str) -> tuple[float, float]:
+def standard_turbulence(altitude_ft: float, intensity: str, spectrum: str, scales) -> tuple[float, float]:
     """``(sigma [ft/s], L [ft])`` of the standard at height ``altitude_ft`` above ground
-    (module docstring; the vertical component below 2,000 ft)."""
+    (module docstring; the vertical component below 2,000 ft); ``scales`` (a
+    ``normalization.Scales``) converts the standard's knots."""
     if altitude_ft < MIN_ALTITUDE_FT:
         raise ValueError(f"the standard's turbulence is defined from {MIN_ALTITUDE_FT:g} ft above ground")
 
-    from ..normalization import knots_to_fts  # (normalization imports the wind models)
-
     def low(h):
-        return 0.1 * knots_to_fts(W20_KNOTS[intensity]), h
+        return 0.1 * scales.knots_to_fts(W20_KNOTS[intensity]), h
 
     def high(h):
         return float(np.interp(h, POE_ALTITUDE_FT, POE_SIGMA_FTS[intensity])), HIGH_ALTITUDE_LENGTH_FT[spectrum]
@@ -298,7 +297,7 @@ def normalize(table, scales) -> TurbulenceSpec:
     """The normalized spec of the ``[wind.turbulence]`` table (NOTES section 1)."""
     sigma, length = table["sigma_fts"], table["length_scale_ft"]
     if _STANDARD in (sigma, length):
-        std_sigma, std_length = standard_turbulence(_altitude(table), table["intensity"], table["spectrum"])
+        std_sigma, std_length = standard_turbulence(_altitude(table), table["intensity"], table["spectrum"], scales)
         sigma = std_sigma if sigma == _STANDARD else sigma
         length = std_length if length == _STANDARD else length
     k_lo = scales.frequency(2.0 * np.pi / table["max_wavelength_ft"])
