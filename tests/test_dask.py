@@ -35,10 +35,13 @@ def cluster():
         yield c
 
 
-def test_local_cluster_matches_local_backend_bit_for_bit(quick_local, tmp_path):
-    # The backend's own LocalCluster (no scheduler address), 2 workers, results on disk.
-    ds = api.sweep(QUICK, backend="dask", workers=2, out=tmp_path / "dask", progress="quiet")
-    assert ds.attrs["backend"] == "dask"
+def test_local_cluster_matches_local_backend_bit_for_bit_in_other_chunks(quick_local, tmp_path):
+    # The backend's own LocalCluster (no scheduler address), 2 workers, results on disk, and
+    # chunks of 2 frequencies against the local sweep's 1 (one sweep for both claims: each
+    # Dask sweep compiles in fresh worker processes, the suite's most expensive step).
+    ds = api.sweep(QUICK, {"sweep.values_per_chunk": 2}, backend="dask", workers=2, out=tmp_path / "dask", progress="quiet")
+    assert ds.attrs["backend"] == "dask" and ds.attrs["chunks"] == 3  # 5 frequencies in blocks of 2
+    assert quick_local.attrs["chunks"] == 5
     assert_identical(ds, quick_local)
     from uavwind import open_sweep
 
@@ -56,13 +59,6 @@ def test_workers_have_one_device_and_no_fma(cluster):
     assert len(seen) == 2
     for n, flags in seen.values():
         assert n == 1 and "--xla_cpu_max_isa=AVX" in flags
-
-
-def test_other_chunking_on_dask_matches_local(quick_local, cluster):
-    ds = api.sweep(QUICK, {"sweep.values_per_chunk": 2}, backend="dask", scheduler=cluster.scheduler_address,
-                   progress="quiet")
-    assert ds.attrs["chunks"] == 3  # 5 frequencies in blocks of 2
-    assert_identical(ds, quick_local)
 
 
 def test_worker_killed_mid_chunk_is_retried(cluster):
