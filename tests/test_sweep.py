@@ -436,6 +436,12 @@ def test_progress_shows_the_compile_and_takes_the_eta_from_the_chunks_after_it(c
     now[0] = 200.0
     with_estimate.update("a")
     assert with_estimate.eta() == pytest.approx(27.0)  # the estimate's 3 s per chunk x 9 left
+    # A rough estimate (a default rate: 2 s per chunk where turbulence takes 600) is not used:
+    # the first chunk less the estimated compile is.
+    rough = api._Progress(4, "quiet", chunk_s=2.0, clock=lambda: now[0], rough=True, compile_s=60.0)
+    now[0] = 860.0  # 660 s: 60 s compile + 600 s of flights
+    rough.update("a")
+    assert rough.eta() == pytest.approx(600.0 * 3)
 
 
 def test_sweep_in_which_every_flight_went_nonfinite_keeps_what_it_computed(tmp_path, capsys):

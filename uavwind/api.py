@@ -127,17 +127,23 @@ class _Progress:
 
     The first chunk holds the compile: it shows as "compiling" while it runs, and the ETA
     comes from the chunks after it (after the first chunk alone, from ``chunk_s``, the
-    estimate's seconds per chunk, if given), so the compile does not inflate it.
+    estimate's seconds per chunk, if given; from the first chunk less ``compile_s`` when
+    that estimate is ``rough``, a default that can be far off, e.g. 30x for turbulence), so
+    the compile does not inflate it.
 
     Args:
         total: chunks to compute.
         mode: "auto", "bar", "lines" or "quiet".
         chunk_s: estimated seconds of one chunk without compile, or ``None``.
         clock: seconds now (``time.monotonic``; a fake one in tests).
+        rough: ``chunk_s`` is from a default rate, not a measurement.
+        compile_s: the estimate's compile seconds (used when ``rough``).
     """
 
-    def __init__(self, total: int, mode: str, chunk_s: float | None = None, clock=time.monotonic):
+    def __init__(self, total: int, mode: str, chunk_s: float | None = None, clock=time.monotonic, rough: bool = False,
+                 compile_s: float = 0.0):
         self.total, self.mode, self.chunk_s, self.clock = total, mode, chunk_s, clock
+        self.rough, self.compile_s = rough, compile_s
         self.start = self.last = clock()
         self.done, self.first_s, self.first_steps, self.later_steps = 0, 0.0, 0, 0
         self.bar = None
@@ -158,6 +164,9 @@ class _Progress:
         left = self.total - self.done
         if self.done >= 2:
             return (self.last - self.start - self.first_s) / (self.done - 1) * left
+        if self.done == 1 and self.rough:
+            # The first chunk's flights, less the estimated compile (at least a tenth of it).
+            return max(self.first_s - self.compile_s, 0.1 * self.first_s) * left
         if self.done == 1 and self.chunk_s is not None:
             return self.chunk_s * left
         return None
@@ -332,7 +341,7 @@ def sweep(
         earlier = store.previous_wall_time_s if store is not None else 0.0
         todo = [c for c in plan.chunks if store is None or c.index not in store.done]
         computed = []
-        bar = _Progress(len(todo), progress, chunk_s=est.chunk_seconds)
+        bar = _Progress(len(todo), progress, chunk_s=est.chunk_seconds, rough=est.rough, compile_s=est.compile_s)
         if store is not None and store.recomputed and bar.mode != "quiet":
             print(f"chunks {store.recomputed} failed their checksum; recomputing them", file=sys.stderr)
         try:
