@@ -105,8 +105,6 @@ def turbulence_lines(ds) -> list[str]:
     gains = [(s, lv) for (s, lv) in mean if lo[s, lv] > 0]
     losses = [(s, lv) for (s, lv) in mean if hi[s, lv] < 0]
     best = {lv: max(names, key=lambda s: mean[s, lv]) for lv in levels}
-    narrow = sorted({s for (s, lv) in wid if all(wid[s, v] < 1.0 for v in levels)})
-    wide = sorted({s for s in names if s not in narrow})
     # The share of the gradient's variance (2 int k^2 E dk, isotropic) in waves shorter than one update's flight.
     spec = prob.model.wind
     reach = float(scales.to_fts(v_ref(prob.model.aircraft))) * cfg["guidance"]["update_s"]
@@ -120,22 +118,24 @@ def turbulence_lines(ds) -> list[str]:
     band = (ds["altitude_band_fraction"] > 0)
     seeds = ds.sizes["seed"]
     flights = ds.sizes["strategy"] * seeds * ds.sizes["heading"]
+    def overlapping(lv):
+        return [f"{x} and {y}" for i, x in enumerate(names) for y in names[i + 1:]
+                if lo[x, lv] <= hi[y, lv] and lo[y, lv] <= hi[x, lv]]
+
+    if not gains and len(losses) == len(mean):
+        verdict = "every strategy loses significantly at every intensity (no interval reaches zero)"
+    else:
+        verdict = ("significant gains: " + (", ".join(f"{s} at {lv} ({pct(mean[s, lv])})" for s, lv in gains) or "none")
+                   + "; significant losses: " + (", ".join(f"{s} at {lv} ({pct(mean[s, lv])})" for s, lv in losses) or "none"))
     lines += [
-        "* Energy-corrected, "
-        + ("no strategy gains significantly at any intensity" if not gains
-           else "significant gains: " + ", ".join(f"{s} at {lv} ({pct(mean[s, lv])})" for s, lv in gains))
-        + "; significant losses: "
-        + (", ".join(f"{s} at {lv} ({pct(mean[s, lv])})" for s, lv in losses) if losses else "none") + ". "
-        + "Best strategy per intensity: " + ", ".join(f"{lv} {best[lv]} ({pct(mean[best[lv], lv])})" for lv in levels) + ".",
-        f"* Interval widths (energy-corrected): under 1 point at every intensity for {', '.join(narrow) or 'no strategy'}"
-        + ("; " + ", ".join(f"{s} up to {max(wid[s, v] for v in levels):.1f} points" for s in wide)
-           + f". At this per-seed scatter, 1-point intervals would take about {seeds} x width^2 seeds (e.g. "
-           + ", ".join(f"{s} {seeds * max(wid[s, v] for v in levels) ** 2:.0f}" for s in wide) + "). "
-           + "Where the wide intervals lie wholly below the intervals of every strategy with narrow ones (so the "
-           "ranking does not need them narrower): "
-           + ", ".join(f"{s} at {sum(all(hi[s, v] < lo[n, v] for n in narrow) for v in levels) if narrow else 0}"
-                       f"/{len(levels)} intensities" for s in wide)
-           if wide else "") + ".",
+        f"* Energy-corrected, {verdict}. Best strategy per intensity: "
+        + ", ".join(f"{lv} {best[lv]} ({pct(mean[best[lv], lv])})" for lv in levels) + ".",
+        "* Interval widths (energy-corrected) under 1 point: "
+        + "; ".join(f"{lv}: " + (", ".join(s for s in names if wid[s, lv] < 1.0) or "none") for lv in levels)
+        + ". Widest per intensity: " + ", ".join(f"{lv} {max(wid[s, lv] for s in names):.1f}" for lv in levels)
+        + f" points; at this per-seed scatter a 1-point interval takes about {seeds} x width^2 seeds. "
+        + "Strategies whose intervals overlap (not told apart by this grid): "
+        + "; ".join(f"{lv}: " + (", ".join(overlapping(lv)) or "none") for lv in levels) + ".",
         "* Why, as far as the numbers say: the guidance samples the wind's gradient at one point every "
         f"{cfg['guidance']['update_s']:g} s and holds it for the next interval ({reach:.0f} ft of flight at V_ref). "
         f"In this spectrum {100 * short:.0f} % of the gradient's variance is in waves shorter than that "
@@ -151,7 +151,10 @@ def turbulence_lines(ds) -> list[str]:
         f"{cfg['simulation']['envelope_altitude_ft']:g} ft, which the drift above exceeds): "
         + ", ".join(f"{lv} {int(outside.sel(intensity=lv).sum())} of {flights}" for lv in levels)
         + f"; beyond the altitude band {int(band.sum())} of {band.size}. Non-finite flights: "
-        f"{int((ds['nonfinite_steps'] > 0).sum())}.",
+        f"{int((ds['nonfinite_steps'] > 0).sum())}."
+        + "".join(f" At {lv} every flight leaves the envelope: its numbers describe an aircraft that cannot hold "
+                  "its envelope in that turbulence (sigma against V_ref), not a choice of guidance."
+                  for lv in levels if int(outside.sel(intensity=lv).sum()) == flights),
         "", "![benefit vs intensity](figures/benefit_vs_intensity.png)", ""]
     return lines
 
