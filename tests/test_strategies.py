@@ -431,6 +431,27 @@ def test_vmap_over_headings_matches_loop(model, name, dtype):
             assert bool(e_batch[i]) == bool(e_one)
 
 
+@pytest.mark.parametrize("name", ["safeguarded", "exact"])
+def test_batch_of_one_gives_the_bits_and_events_of_the_batch(model, name):
+    """A sweep's programs vmap a strategy over batches of different sizes (chunking, devices):
+    each case alone gives the command bits and events it gets in the batch.  The box-cut cases
+    of ``random_cases`` put steps on a speed bound, where the last bit of u's bound decided
+    whether the step counted as clipped (and, for ``safeguarded``, a command's last bit):
+    XLA turned delta / scale into delta * (1 / scale) in batches of several, not in one."""
+    measured, wind = random_cases(model, N_CASES, seed=4)
+    ctx = make_context(model)
+    cmd, ev = call(name, measured, wind, ctx, batched=True)
+    take = lambda tree, i: jax.tree_util.tree_map(lambda x: x[i], tree)
+    for i in range(N_CASES):
+        one, ev1 = call(name, take(measured, i), take(wind, i), ctx)
+        assert (float(one.airspeed), float(one.heading)) == (float(cmd.airspeed[i]), float(cmd.heading[i])), i
+        assert [bool(e) for e in ev1] == [bool(e[i]) for e in ev], i
+    # The speed bounds were exercised: some steps sit on them.
+    lo_v, hi_v, _ = box(model, measured.airspeed)
+    d = step_of(cmd, measured)[:, 0]
+    assert np.sum((np.abs(d - lo_v) < 1e-12) | (np.abs(d - hi_v) < 1e-12)) >= 20
+
+
 # ------------------------------------------------------------------------ 6. closed loop
 
 _FLIGHTS: dict = {}

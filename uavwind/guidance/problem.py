@@ -70,9 +70,17 @@ class OneStepProblem:
         return self._restrict(self.full_scale)
 
     @property
+    def inverse_scale(self):
+        """1 / scale, for u = delta * (1 / scale).  Not delta / scale: in a vmapped program of
+        several trajectories XLA rewrites a division by an unbatched scale as a product with
+        its reciprocal, and in a program of one it does not, so u's bounds (and whether a step
+        on a bound was counted as clipped) depended on the batch size."""
+        return 1.0 / self.scale
+
+    @property
     def bounds(self):
         """(lo, hi): the box of u."""
-        return self._restrict(self.lower) / self.scale, self._restrict(self.upper) / self.scale
+        return self._restrict(self.lower) * self.inverse_scale, self._restrict(self.upper) * self.inverse_scale
 
     def zero(self):
         return jnp.zeros(self.size, self.dtype)
@@ -88,7 +96,7 @@ class OneStepProblem:
 
     def clip_u(self, u):
         """u projected onto the box (through the full delta, as the command is)."""
-        return self._restrict(self.clip(self.delta(u))) / self.scale
+        return self._restrict(self.clip(self.delta(u))) * self.inverse_scale
 
     def power(self, u):
         """The projected power I at u (Eq. minPbar3 at t0 + Delta t)."""
