@@ -9,10 +9,10 @@ are; the variants are timed in turn, round after round, and each time is the med
 rounds (a shared machine's slow spells hit every variant alike).  Variants:
 
 * ``production``: ``wind.turbulence.sample`` (polynomial sincos, the modes' gradient
-  terms c_n k_n^T formed once per flight);
+  terms c_n k_n^T formed at each query);
 * ``libm sincos``: the same with the held libm sine and cosine (``trig.sincos``);
-* ``outer per query``: the same with c_n k_n^T formed at every query;
-* ``first version``: both (libm sincos, outer product per query), the kernel first written;
+* ``outer once per flight``: c_n k_n^T formed once per realization and read at each query;
+* ``libm, outer once``: both of the above;
 * ``no trigonometry``: production with sin and cos replaced by arithmetic (not a wind: the
   floor the rest of the kernel sets).
 """
@@ -33,13 +33,14 @@ from uavwind.wind import turbulence as T
 from uavwind.wind.base import WindSample, dot, matvec, tree_sum
 
 
-def kernel(trig, outer_per_query):
-    def sample(p, position, t):
+def kernel(trig, outer_once):
+    def sample(params, position, t):
+        p, stored = params
         carried = position - p.advection * t
         theta = dot(p.wavevector, carried) + p.phase
         s, c = trig(theta)
         velocity = p.mean_velocity + tree_sum(p.amplitude * c[:, None])
-        outer = (p.amplitude[:, :, None] * p.wavevector[:, None, :]).reshape(-1, 9) if outer_per_query else p.outer
+        outer = stored if outer_once else (p.amplitude[:, :, None] * p.wavevector[:, None, :]).reshape(-1, 9)
         gradient = -tree_sum(outer * s[:, None]).reshape(3, 3)
         return WindSample(velocity, gradient, -matvec(gradient, p.advection))
 
@@ -47,10 +48,10 @@ def kernel(trig, outer_per_query):
 
 
 VARIANTS = {
-    "production": T.sample,
+    "production": lambda params, r, t: T.sample(params[0], r, t),
     "libm sincos": kernel(sincos, False),
-    "outer per query": kernel(sincos_vector, True),
-    "first version": kernel(sincos, True),
+    "outer once per flight": kernel(sincos_vector, True),
+    "libm, outer once": kernel(sincos, True),
     "no trigonometry": kernel(lambda x: (x, 1.0 - x), False),
 }
 
@@ -65,7 +66,8 @@ def main(argv=None):
     cfg = config.load(config.CONFIG_DIR / "turbulence.toml", {"wind.turbulence.modes": args.modes})
     spec = normalization.normalize(cfg).model.wind
     keys = jax.vmap(lambda i: normalization.wind_key(0, i))(jnp.arange(args.batch))
-    params = jax.jit(jax.vmap(lambda k: T.realize(spec, k)))(keys)
+    fields = jax.jit(jax.vmap(lambda k: T.realize(spec, k)))(keys)
+    params = (fields, (fields.amplitude[..., :, None] * fields.wavevector[..., None, :]).reshape(args.batch, -1, 9))
     rng = np.random.default_rng(0)
     points = jnp.asarray(rng.uniform(-200.0, 200.0, (args.batch, 3)))
     times = jnp.asarray(rng.uniform(0.0, 100.0, args.batch))

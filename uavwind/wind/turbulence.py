@@ -28,8 +28,8 @@ resolves (``resolved_fraction``; 0.99 for the defaults at 15,000 ft, von Karman)
 
 The wind, its gradient -sum_n c_n k_n^T sin(.) and its time rate -G U_a are sums over modes
 in closed form; the sums run in a fixed pairwise order (``base.tree_sum``), and the phases'
-sines and cosines are polynomials (``trig.sincos_vector``: within 2 ulp of libm's, 3.7x
-faster on this CPU).
+sines and cosines are polynomials (``trig.sincos_vector``: within 2 ulp of libm's; the
+query 1.4x faster than with libm's, benchmarks/README.md).
 
 Intensity and length scale (``standard_turbulence``), h the height above ground [ft]:
 
@@ -129,14 +129,12 @@ class TurbulenceSpec(NamedTuple):
 
 
 class TurbulenceField(NamedTuple):
-    """One realization: ``wavevector`` k_n (M, 3), ``amplitude`` c_n (M, 3), ``phase`` (M,),
-    ``outer`` (M, 9) = c_n k_n^T flattened (the mode's gradient per unit sine, formed once
-    per flight), and the spec's mean velocity and advection."""
+    """One realization: ``wavevector`` k_n (M, 3), ``amplitude`` c_n (M, 3), ``phase`` (M,)
+    and the spec's mean velocity and advection."""
 
     wavevector: jnp.ndarray
     amplitude: jnp.ndarray
     phase: jnp.ndarray
-    outer: jnp.ndarray
     mean_velocity: jnp.ndarray
     advection: jnp.ndarray
 
@@ -209,12 +207,10 @@ def realize(spec: TurbulenceSpec, key) -> TurbulenceField:
     magnitude = 2.0 * jnp.sqrt(spectrum * k * (log_hi - log_lo))
     wavevector = (k[:, None] * unit_k).astype(dtype)
     amplitude = (magnitude[:, None] * direction).astype(dtype)
-    outer = (amplitude[:, :, None] * wavevector[:, None, :]).reshape(modes, 9)
     return TurbulenceField(
         wavevector=wavevector,
         amplitude=amplitude,
         phase=phase.astype(dtype),
-        outer=outer,
         mean_velocity=spec.mean_velocity,
         advection=spec.advection,
     )
@@ -227,7 +223,10 @@ def sample(params: TurbulenceField, position, time) -> WindSample:
     theta = dot(p.wavevector, carried) + p.phase
     s, c = sincos_vector(theta)
     velocity = p.mean_velocity + tree_sum(p.amplitude * c[:, None])
-    gradient = -tree_sum(p.outer * s[:, None]).reshape(3, 3)
+    # c_n k_n^T formed at each query: as fast as reading it stored per flight (within the
+    # noise, benchmarks/turbulence_cost.py), and the realization a third the size.
+    outer = (p.amplitude[:, :, None] * p.wavevector[:, None, :]).reshape(-1, 9)
+    gradient = -tree_sum(outer * s[:, None]).reshape(3, 3)
     rate = -matvec(gradient, p.advection)
     return WindSample(velocity, gradient, rate)
 
