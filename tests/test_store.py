@@ -447,7 +447,10 @@ def test_sigint_during_compile_exits_at_once_with_one_line(reference, tmp_path):
     out = tmp_path / "sigint"
     env = {**os.environ, "UAVWIND_CACHE_DIR": ""}  # no cached program: the first chunk compiles
     cmd = [sys.executable, "-m", "uavwind", "sweep", str(QUICK), "--out", str(out)] + FAULT_SETS
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+    # SIGINT's default action in the child, whatever this process inherited: a suite started
+    # as a background job of a non-interactive shell has SIGINT ignored, and so would the child.
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.time() + 120
         while not (out / store.MANIFEST).exists() and proc.poll() is None and time.time() < deadline:
