@@ -25,7 +25,9 @@ QUICK = CONFIGS / "quick.toml"
 
 @pytest.fixture(scope="module")
 def quick_local():
-    return api.sweep(QUICK, progress="quiet")
+    """The FAULT grid (2 strategies x 4 frequencies x 2 seeds x 12 headings, 200 s), local:
+    a grid of 2 strategies compiles in a fraction of quick.toml's 6, in each fresh worker too."""
+    return api.sweep(QUICK, FAULT, progress="quiet")
 
 
 @pytest.fixture(scope="module")
@@ -39,9 +41,10 @@ def test_local_cluster_matches_local_backend_bit_for_bit_in_other_chunks(quick_l
     # The backend's own LocalCluster (no scheduler address), 2 workers, results on disk, and
     # chunks of 2 frequencies against the local sweep's 1 (one sweep for both claims: each
     # Dask sweep compiles in fresh worker processes, the suite's most expensive step).
-    ds = api.sweep(QUICK, {"sweep.values_per_chunk": 2}, backend="dask", workers=2, out=tmp_path / "dask", progress="quiet")
-    assert ds.attrs["backend"] == "dask" and ds.attrs["chunks"] == 3  # 5 frequencies in blocks of 2
-    assert quick_local.attrs["chunks"] == 5
+    ds = api.sweep(QUICK, {**FAULT, "sweep.values_per_chunk": 2}, backend="dask", workers=2, out=tmp_path / "dask",
+                   progress="quiet")
+    assert ds.attrs["backend"] == "dask" and ds.attrs["chunks"] == 2  # 4 frequencies in blocks of 2
+    assert quick_local.attrs["chunks"] == 4
     assert_identical(ds, quick_local)
     from uavwind import open_sweep
 
@@ -61,8 +64,8 @@ def test_workers_have_one_device_and_no_fma(cluster):
         assert n == 1 and "--xla_cpu_max_isa=AVX" in flags
 
 
-def test_worker_killed_mid_chunk_is_retried(cluster):
-    expected = api.sweep(QUICK, FAULT, progress="quiet")
+def test_worker_killed_mid_chunk_is_retried(cluster, quick_local):
+    expected = quick_local
     client = distributed.Client(cluster)
     pids = client.run(os.getpid)
     killed = {}
