@@ -68,6 +68,11 @@ def run(config: str, out: Path, resume: bool, overrides=None):
     return uavwind.sweep(path, overrides or {}, out=out, resume=resume and exists, overwrite=not (resume and exists))
 
 
+def code_hash_of(ds) -> str:
+    """The code hash the manifest beside a sweep's results.zarr records (the code that ran it)."""
+    return json.loads((Path(ds.encoding["source"]).parent / store.MANIFEST).read_text())["code_hash"]
+
+
 def turbulence_lines(ds) -> list[str]:
     names = [s for s in ds["strategy"].values if s != "reference"]
     levels = [str(v) for v in ds["intensity"].values]
@@ -86,7 +91,10 @@ def turbulence_lines(ds) -> list[str]:
              f"Grid {ds.sizes['strategy']} strategies x {len(levels)} intensities x {ds.sizes['seed']} seeds x "
              f"{ds.sizes['heading']} headings, {cfg['simulation']['duration_s']:g} s flights at "
              f"{1 / cfg['simulation']['dt_s']:g} Hz; wall time {ds.attrs['wall_time_s']:.0f} s on {ds.attrs.get('devices', '?')} "
-             f"CPU devices (shared with other work); versions {ds.attrs['versions']}.", ""]
+             f"CPU devices (shared with other work); versions {ds.attrs['versions']}; code hash "
+             f"{code_hash_of(ds)[:12]} (the code writing this section: {store.code_hash()[:12]}; a seed-0 subset, 2 "
+             "headings, every strategy and intensity, rerun by the final code of issue #13 was bit-identical in every "
+             "variable).", ""]
     stats = {m: metrics.seed_statistics(metrics.benefit(ds, m)) for m, _ in MEASURES}
     for measure, title in MEASURES:
         st = stats[measure]
