@@ -78,6 +78,25 @@ def v_ref(aircraft: Aircraft):
     return jnp.clip(unconstrained, v_min(aircraft), aircraft.v_max)
 
 
+def reference_flight_path(aircraft: Aircraft):
+    """The flight-path angle of steady, wings-level flight at V_ref with at most P_max: 0 when
+    P_max holds level flight there, else the steady descent at full power (for a glider,
+    P_max = 0, the minimum-sink glide).
+
+    Steady flight (V' = gamma' = 0, mu = 0, no wind) in Eqs. VdotNormalized and
+    GammadotNormalized: P/V = rho_bar V^2 C_D0 + K cos^2(gamma) / (rho_bar V^2) + sin(gamma).
+    With a = rho_bar V^2 C_D0 - P_max/V and b = K/(rho_bar V^2) this is the quadratic
+    b s^2 - s - (a + b) = 0 in s = sin(gamma), whose root in [-1, 0] is
+    s = -2 (a + b) / (1 + sqrt(1 + 4 b (a + b))) (the form without cancellation).
+    """
+    v = v_ref(aircraft)
+    a = aircraft.rho_bar * v**2 * aircraft.cd0 - aircraft.power_max / v
+    b = aircraft.k / (aircraft.rho_bar * v**2)
+    excess = a + b  # > 0: P_max is below the level power at V_ref
+    s = -2.0 * excess / (1.0 + jnp.sqrt(1.0 + 4.0 * b * jnp.maximum(excess, 0.0)))
+    return jnp.where(excess > 0, jnp.arcsin(jnp.clip(s, -1.0, 0.0)), jnp.zeros_like(v))
+
+
 def trim_power(aircraft: Aircraft):
     """No-wind trim power P_0 at V_ref (NOTES section 2: 0.038666 for the default aircraft)."""
     return level_power(aircraft, v_ref(aircraft))

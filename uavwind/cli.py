@@ -133,7 +133,7 @@ def _cmd_check_hessian(args):
     report = check_hessian(prob, args.samples, args.seed)
     report["tolerance"] = args.tolerance
     # A non-finite error fails (max() would pass a NaN that comes second).
-    errors = (report["max_rel_error_t1"], report["max_rel_error_t2"])
+    errors = (report["max_rel_error_t1"], report["max_rel_error_t2"], report["max_rel_error_t1_3d"], report["max_rel_error_t2_3d"])
     report["passed"] = all(math.isfinite(e) and e <= args.tolerance for e in errors)
     if args.json:
         print(json.dumps(json_safe(report), indent=2, allow_nan=False))
@@ -145,6 +145,8 @@ def _cmd_check_hessian(args):
             f" ({report['worst_t1']['kind']} wind)\n"
             f"T2: max abs error {report['max_abs_error_t2']:.3e}, max rel error {report['max_rel_error_t2']:.3e}"
             f" ({report['worst_t2']['kind']} wind)\n"
+            f"3-D T1: max abs error {report['max_abs_error_t1_3d']:.3e}, max rel error {report['max_rel_error_t1_3d']:.3e}\n"
+            f"3-D T2: max abs error {report['max_abs_error_t2_3d']:.3e}, max rel error {report['max_rel_error_t2_3d']:.3e}\n"
             f"{'PASS' if report['passed'] else 'FAIL'}: tolerance {args.tolerance:g}"
         )
     return 0 if report["passed"] else 1

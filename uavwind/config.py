@@ -213,6 +213,11 @@ CORE: dict[str, dict[str, Key]] = {
         "update_s": number("guidance update interval Delta t [s]; a whole multiple of dt_s", 0, lo_open=True, example="4.0"),
         "dv_max_fts": number("bound on each airspeed adjustment |Delta V| [ft/s]", 0, example="5.0"),
         "dpsi_max_deg": number("bound on each heading adjustment |Delta Psi| [deg]", 0, 180, example="30.0"),
+        "dgamma_max_deg": number("3-D strategies: bound on each flight-path adjustment |Delta gamma| [deg]", 0, 90,
+                                 example="10.0", default=10.0),
+        "altitude_band_ft": vector("3-D strategies: [lowest, highest] altitude relative to the start [ft] that the "
+                                   "projected climb of an update may reach (a constraint of the one-step problem); "
+                                   "must contain 0", 2, example="[-100.0, 100.0]", default=[-100.0, 100.0]),
     },
     "simulation": {
         "duration_s": number("flight time t_f [s]; a whole multiple of update_s", 0, lo_open=True, example="1200.0"),
@@ -338,10 +343,16 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
                          f"at most max_steps x dt_s = {s['max_steps'] * s['dt_s']:g} s: it is {s['duration_s'] / s['dt_s']:.3g} "
                          f"steps of dt_s = {s['dt_s']:g} s per flight, above [simulation] max_steps = {s['max_steps']}; "
                          "raise max_steps (--set simulation.max_steps=N) if you mean it"))
+    band = g["altitude_band_ft"]
+    if not band[0] <= 0.0 <= band[1]:
+        problems.append(("guidance", "altitude_band_ft", band, "[lowest, highest] with lowest <= 0 <= highest (relative to the start)"))
     from .guidance import STRATEGIES
 
     for name in dict.fromkeys([g["strategy"], *data["sweep"]["strategies"]]):
         problems += [("guidance", k, v, f"{allowed} (for strategy {name!r})") for k, v, allowed in STRATEGIES.get(name).check(g)]
+        if STRATEGIES.get(name).commands_flight_path and s["flight"] == "level":
+            problems.append(("simulation", "flight", s["flight"],
+                             f'"3d" for strategy {name!r}, which commands the flight-path angle (the level model holds gamma at 0)'))
     for kind, registry in _component_registries().items():
         for name, component in registry.items():
             section = f"{kind}.{name}"

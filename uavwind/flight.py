@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from . import tracking
-from .aircraft import Aircraft, drag, load_factor, v_min, v_ref
+from .aircraft import Aircraft, drag, load_factor, reference_flight_path, v_min, v_ref
 from .dynamics import Controls, FlightState, derivatives, rk4_step, wind_rates
 from .guidance.base import GuidanceContext, GuidanceParams, Strategy
 from .sensors import SensorModel
@@ -189,9 +189,11 @@ class Record(NamedTuple):
 
 
 def reference_command(model: Model) -> Command:
-    """Scenario-0's command: V_ref at the initial heading, level."""
+    """Scenario-0's command: V_ref at the initial heading, level (or, for an aircraft whose
+    P_max cannot hold level flight at V_ref, such as a glider, its steady descent:
+    ``aircraft.reference_flight_path``)."""
     heading = model.initial.heading
-    return Command(v_ref(model.aircraft), heading, jnp.zeros_like(heading))
+    return Command(v_ref(model.aircraft), heading, reference_flight_path(model.aircraft) + jnp.zeros_like(heading))
 
 
 def _context(model: Model) -> GuidanceContext:

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import guidance, sensors, wind
-from .aircraft import Aircraft, v_ref
+from .aircraft import Aircraft, reference_flight_path, v_ref
 from .config import Config, component_names, component_table
 from .dynamics import FlightState
 from .flight import SENSOR_STREAM, Components, Envelope, Model, Schedule
@@ -197,6 +197,8 @@ def normalize(cfg: Config) -> Problem:
         update_interval=scales.time(gd["update_s"]),
         dv_max=scales.speed(gd["dv_max_fts"]),
         dpsi_max=scales.angle(gd["dpsi_max_deg"]),
+        dgamma_max=scales.angle(gd["dgamma_max_deg"]),
+        altitude_band=jnp.asarray([scales.length(h) for h in gd["altitude_band_ft"]]),
     )
     cast = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)
     aircraft = cast(aircraft)
@@ -204,7 +206,7 @@ def normalize(cfg: Config) -> Problem:
         position=jnp.zeros(3, dtype),
         airspeed=v_ref(aircraft) + jnp.asarray(scales.speed(sim["initial_airspeed_offset_fts"]), dtype),
         heading=jnp.asarray(scales.angle(sim["heading_deg"]), dtype),
-        flight_path=jnp.zeros((), dtype),
+        flight_path=reference_flight_path(aircraft),  # 0 unless P_max cannot hold level flight
     )
     wind_model, wind_spec = _component("wind", wind.WIND_MODELS, cfg, scales)
     sensor_model, sensor_params = _component("sensors", sensors.SENSORS, cfg, scales)

@@ -67,7 +67,9 @@ def wrap_angle(angle):
 
 def _limit(desired, anchor, elapsed, lower, upper, rate):
     bounded = jnp.clip(desired, lower, upper)
-    applied = jnp.clip(bounded, anchor - rate * elapsed, anchor + rate * elapsed)
+    # A zero rate holds the control at its anchor (0 * elapsed = inf at the start would be NaN).
+    span = jnp.where(rate > 0, rate * elapsed, 0.0)
+    applied = jnp.clip(bounded, anchor - span, anchor + span)
     return applied, desired != bounded, applied != bounded
 
 

@@ -39,11 +39,16 @@ class GuidanceParams(NamedTuple):
         update_interval: Delta t between updates (normalized time).
         dv_max: bound on |Delta V| (normalized speed).
         dpsi_max: bound on |Delta Psi| [rad].
+        dgamma_max: bound on |Delta gamma| [rad] (3-D strategies).
+        altitude_band: (2,) lowest and highest altitude h (normalized; the flight starts at
+            h = 0) that a 3-D strategy's projected climb may reach.
     """
 
     update_interval: jnp.ndarray
     dv_max: jnp.ndarray
     dpsi_max: jnp.ndarray
+    dgamma_max: jnp.ndarray
+    altitude_band: jnp.ndarray
 
 
 class GuidanceContext(NamedTuple):
@@ -89,6 +94,11 @@ class Strategy:
     """
 
     OPTIONS: ClassVar[Mapping[str, tuple[str, Key]]] = {}
+
+    @property
+    def commands_flight_path(self) -> bool:
+        """Whether the strategy commands gamma (a 3-D strategy: not for ``flight = "level"``)."""
+        return False
 
     def init(self, context: GuidanceContext) -> Any:
         """The state before the first update (default: none)."""

@@ -1,10 +1,18 @@
 """Autodiff check of the closed-form T1 and T2 (``uavwind check-hessian``).
 
-Draws random measured states, adjustments and wind samples and compares
+Level flight: draws random measured states, adjustments and wind samples and compares
 ``second_order.derivatives`` with ``jax.grad`` / ``jax.hessian`` of ``projected_power``.
 The samples cover, in equal shares: uniform wind; linear fields with random gradients
 (magnitudes log-uniform up to c = 2/Delta t); the sinusoidal field at random points,
 frequencies 1e-4..1e-1 rad/ft; and gradients with Q_level close to zero (down to 1e-4 c^2).
+
+3-D: the same for ``projected_power_3d.derivatives_3d`` against autodiff of
+``projected_power_3d``, both objectives (I and the energy-corrected J), with gamma0 in
++-20 deg and dgamma in its box; in equal shares: uniform wind with a vertical component;
+linear fields with a full random 3 x 3 gradient (vertical gradients included) and rate;
+von Karman turbulence (sigma 10 ft/s, L 1,750 ft, 64 modes, 80 ft to 1e5 ft) at random
+points; and gradients with Q = det(c I - G) close to zero.
+
 Relative error of a sample: max |closed - autodiff| / max |autodiff| over the entries.
 """
 
@@ -15,8 +23,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..aircraft import v_min
-from ..wind import sinusoidal
+from ..dynamics import FlightState
+from ..wind import sinusoidal, turbulence
+from ..wind.base import WindSample
 from .projected_power import LevelWind, projected_power, q_level
+from .projected_power_3d import derivatives_3d, projected_power_3d, projection_is_singular
 from .second_order import derivatives
 
 
@@ -85,6 +96,88 @@ def _compare(delta, v0, psi0, wind, aircraft, params):
 
 
 KIND_NAMES = ("uniform", "linear", "sinusoidal", "near_singular")
+KIND_NAMES_3D = ("uniform", "linear", "turbulence", "near_singular")
+
+
+def _samples_3d(key, n, aircraft, params, scales):
+    """n random (delta, FlightState, WindSample, kind) in 3-D, the four shares of the module docstring."""
+    dtype = jnp.result_type(aircraft.rho_bar)
+    ks = jax.random.split(key, 14)
+    u = lambda k, shape=(n,), lo=0.0, hi=1.0: jax.random.uniform(k, shape, dtype, lo, hi)
+    c = 2.0 / params.update_interval
+    state = FlightState(
+        position=jnp.zeros((n, 3), dtype),
+        airspeed=u(ks[0], lo=v_min(aircraft), hi=aircraft.v_max),
+        heading=u(ks[1], lo=-jnp.pi, hi=jnp.pi),
+        flight_path=u(ks[2], lo=-1.0, hi=1.0) * (20.0 * jnp.pi / 180.0),
+    )
+    box = jnp.stack([params.dv_max, params.dpsi_max, params.dgamma_max])
+    delta = u(ks[3], (n, 3), -1.0, 1.0) * box
+    delta = jnp.where((jnp.arange(n) % 2 == 0)[:, None], 0.0, delta)
+    kind = (jnp.arange(n) // 2) % 4
+    velocity = u(ks[4], (n, 3), -0.3, 0.3)
+    magnitude = c * 10.0 ** u(ks[5], lo=-3.0, hi=0.0)
+    g_lin = magnitude[:, None, None] * jax.random.normal(ks[6], (n, 3, 3), dtype) / 3.0
+    rate_lin = 0.05 * jax.random.normal(ks[7], (n, 3), dtype)
+    eps = 10.0 ** u(ks[8], lo=-2.0, hi=-0.5)
+    skew = 0.01 * c * jax.random.normal(ks[9], (n, 3), dtype)
+    cross = jnp.zeros((n, 3, 3), dtype).at[:, 0, 1].set(skew[:, 2]).at[:, 1, 0].set(-skew[:, 2]).at[:, 0, 2].set(
+        -skew[:, 1]).at[:, 2, 0].set(skew[:, 1]).at[:, 1, 2].set(skew[:, 0]).at[:, 2, 1].set(-skew[:, 0])
+    g_sing = c * (1.0 - eps)[:, None, None] * jnp.eye(3, dtype=dtype) + cross
+    spec = turbulence.TurbulenceSpec(
+        sigma=jnp.asarray(scales.speed(10.0), dtype), length_scale=jnp.asarray(scales.length(1750.0), dtype),
+        dryden=jnp.asarray(0.0, dtype),
+        shell_edges=jnp.asarray(np.geomspace(scales.frequency(2 * np.pi / 1e5), scales.frequency(2 * np.pi / 80.0), 65), dtype),
+        mean_velocity=jnp.asarray([scales.speed(20.0), 0.0, 0.0], dtype), advection=jnp.asarray([scales.speed(20.0), 0.0, 0.0], dtype),
+    )
+    field = turbulence.realize(spec, ks[10])
+    points = u(ks[11], (n, 4), -200.0, 200.0)
+    w_turb = jax.vmap(lambda x: turbulence.sample(field, x[:3], x[3]))(points)
+    zeros3, zeros33 = jnp.zeros((n, 3), dtype), jnp.zeros((n, 3, 3), dtype)
+    sel = lambda *xs: jnp.select([(kind == i).reshape((n,) + (1,) * (xs[0].ndim - 1)) for i in range(4)], xs)
+    wind = WindSample(
+        velocity=sel(velocity, velocity, w_turb.velocity, velocity),
+        gradient=sel(zeros33, g_lin, w_turb.gradient, g_sing),
+        rate=sel(zeros3, rate_lin, w_turb.rate, rate_lin),
+    )
+    return delta, state, wind, kind
+
+
+@jax.jit
+def _compare_3d(delta, state, wind, aircraft, params):
+    dt = params.update_interval
+
+    def one(d, st, w):
+        out = []
+        for energy in (False, True):
+            closed = derivatives_3d(d, st, w, aircraft, dt, energy)
+            f = lambda x: projected_power_3d(x, st, w, aircraft, dt, energy)
+            out.append((closed.gradient, closed.hessian, jax.grad(f)(d), jax.hessian(f)(d)))
+        return out, projection_is_singular(w, dt)
+
+    return jax.vmap(one)(delta, state, wind)
+
+
+def check_hessian_3d(problem, samples: int = 1000, seed: int = 0) -> dict:
+    """Largest errors of the closed-form 3-D T1/T2 against autodiff (both objectives).
+
+    Returns:
+        A dict with ``max_abs_error_t1_3d``, ``max_rel_error_t1_3d``, ``max_abs_error_t2_3d``,
+        ``max_rel_error_t2_3d`` and ``singular_projections_3d`` (samples whose projection
+        was void, where both sides use the guarded Q).
+    """
+    model = problem.model
+    aircraft, params = model.aircraft, model.guidance
+    delta, state, wind, kind = _samples_3d(jax.random.fold_in(jax.random.key(seed), 3), samples, aircraft, params,
+                                           problem.scales)
+    pairs, singular = _compare_3d(delta, state, wind, aircraft, params)
+    errors = {}
+    for g, h, g_ad, h_ad in pairs:
+        for name, (a, b) in {"t1": (g, g_ad), "t2": (h, h_ad)}.items():
+            abs_, rel = _relative(a, b)
+            errors[f"max_abs_error_{name}_3d"] = max(errors.get(f"max_abs_error_{name}_3d", 0.0), float(jnp.max(abs_)))
+            errors[f"max_rel_error_{name}_3d"] = max(errors.get(f"max_rel_error_{name}_3d", 0.0), float(jnp.max(rel)))
+    return {**errors, "singular_projections_3d": int(jnp.sum(singular))}
 
 
 def check_hessian(problem, samples: int = 1000, seed: int = 0) -> dict:
@@ -97,8 +190,9 @@ def check_hessian(problem, samples: int = 1000, seed: int = 0) -> dict:
 
     Returns:
         A dict with ``max_abs_error_t1``, ``max_rel_error_t1``, ``max_abs_error_t2``,
-        ``max_rel_error_t2``, ``samples``, ``min_abs_q_over_c2`` and ``worst`` (the state of the
-        largest relative error of T2 and of T1).
+        ``max_rel_error_t2``, ``samples``, ``min_abs_q_over_c2``, ``worst_t1``/``worst_t2`` (the
+        state of the largest relative error of T1 and of T2), and the 3-D keys of
+        ``check_hessian_3d`` (``max_rel_error_t1_3d``, ``max_rel_error_t2_3d``, ...).
     """
     model = problem.model
     aircraft, params = model.aircraft, model.guidance
@@ -132,4 +226,5 @@ def check_hessian(problem, samples: int = 1000, seed: int = 0) -> dict:
         "min_abs_q_over_c2": float(jnp.min(jnp.abs(q)) / c2),
         "worst_t1": state(jnp.argmax(rel1)),
         "worst_t2": state(jnp.argmax(rel2)),
+        **check_hessian_3d(problem, samples, seed),
     }

@@ -2,7 +2,8 @@
 
 Each is a solver of the one-step problem (``problem.OneStepProblem``) over its decision
 axes, written once for n = 1, 2 or 3 decision coordinates, and registered by name with its
-options as fields (``[guidance] autodiff``, ``exact_grid``, ``exact_iterations``).
+options as fields (``[guidance] autodiff``, ``objective``, ``exact_grid``, ``exact_grid_gamma``,
+``exact_iterations``).
 
 * ``airspeed`` (B_1), ``heading`` (B_2), ``airspeed+heading`` (B_3, Scenario-1): the
   paper's single shot (T2^T T2)^-1 T2^T (-T1), which for a non-singular T2 is the Newton
@@ -15,6 +16,11 @@ options as fields (``[guidance] autodiff``, ``exact_grid``, ``exact_iterations``
 * ``exact``: the minimizer of I over the box by a grid (9 x 25 by default) refined by 8
   iterations of projected (active-set), Levenberg-damped, backtracked Newton; the oracle of
   the one-step problem.
+* In 3-D (the paper's B_4, which it derives and never flies): ``airspeed+heading+gamma``
+  (the single shot with the 3 x 3 T2), ``safeguarded_3d`` and ``exact_3d`` (a 9 x 25 x 7
+  grid), over (dV, dPsi, dgamma) with the 3-D projected power, |dgamma| <= dgamma_max and
+  the altitude band as bounds (``problem``).  ``[guidance] objective = "energy"`` makes any
+  of them minimize the energy-corrected projected power instead of the paper's I.
 """
 
 from __future__ import annotations
@@ -25,36 +31,15 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from ..settings import boolean, integer, integers
+from ..settings import boolean, choice, integer, integers
 from ..wind.base import ordered_sum
 from .base import Strategy, register
+from .linalg import determinant_adjugate, frobenius2
 from .problem import DECISIONS, OneStepProblem
 
 # A system is treated as singular below this determinant relative to |T2|_F^n (n = 1, 2, 3):
 # 1e-6 per dimension, so a 2x2 system is singular below 1e-12 |T2|_F^2.
 SINGULAR_T2 = {1: 1e-6, 2: 1e-12, 3: 1e-18}
-
-
-def _frobenius2(h):
-    """Squared Frobenius norm, added in a fixed order (see wind.base.ordered_sum)."""
-    n = h.shape[0]
-    return ordered_sum([h[i, j] ** 2 for i in range(n) for j in range(n)])
-
-
-def _determinant_adjugate(h):
-    """(det h, adj h) with adj h @ h = det h I, written out for n = 1, 2, 3."""
-    n = h.shape[0]
-    if n == 1:
-        return h[0, 0], jnp.ones((1, 1), h.dtype)
-    if n == 2:
-        det = h[0, 0] * h[1, 1] - h[0, 1] * h[1, 0]
-        return det, jnp.stack([jnp.stack([h[1, 1], -h[0, 1]]), jnp.stack([-h[1, 0], h[0, 0]])])
-    if n == 3:
-        c = lambda i, j: h[(i + 1) % 3, (j + 1) % 3] * h[(i + 2) % 3, (j + 2) % 3] - h[(i + 1) % 3, (j + 2) % 3] * h[(i + 2) % 3, (j + 1) % 3]
-        cof = [[c(i, j) for j in range(3)] for i in range(3)]  # cyclic cofactors carry their signs
-        det = ordered_sum([h[0, j] * cof[0][j] for j in range(3)])
-        return det, jnp.stack([jnp.stack([cof[j][i] for j in range(3)]) for i in range(3)])
-    raise ValueError(f"one-step problems have 1 to 3 decision coordinates, not {n}")
 
 
 def _singular_threshold(scale2, n):
@@ -69,8 +54,8 @@ def _singular_threshold(scale2, n):
 def newton_step(g, h):
     """-h^-1 g with a relative-determinant singularity test.  Returns (step, ok, positive definite)."""
     n = g.shape[0]
-    det, adj = _determinant_adjugate(h)
-    ok = jnp.abs(det) > _singular_threshold(_frobenius2(h), n)
+    det, adj = determinant_adjugate(h)
+    ok = jnp.abs(det) > _singular_threshold(frobenius2(h), n)
     safe = jnp.where(ok, det, 1.0)
     adj_g = g if n == 1 else jnp.stack([ordered_sum([adj[i, j] * g[j] for j in range(n)]) for i in range(n)])
     step = -adj_g / safe
@@ -101,19 +86,45 @@ AUTODIFF = boolean(
     "second-order strategies: T1/T2 by jax.grad/jax.hessian instead of the closed form (same numbers to round-off; for benchmarks)",
     example="false", default=False,
 )
+OBJECTIVES = ("power", "energy")
+OBJECTIVE = choice(
+    'one-step strategies: "power" minimizes the paper\'s projected power I; "energy" the energy-corrected J = I - '
+    "d/dt(V^2/2 + h), which no descent lowers (in the level-flight problem the two coincide)",
+    lambda: list(OBJECTIVES), example='"power"', default="power",
+)
 
 
 @dataclass(frozen=True)
-class SingleShot(Strategy):
-    """The paper's single second-order step over ``axes`` (Newton's step; NOTES 4.v).  B_1,
-    B_2 and B_3 of the paper are its airspeed, heading and both-axes instances."""
+class OneStep(Strategy):
+    """A solver of the one-step problem over ``axes`` (the base of the strategies below).
+
+    Attributes:
+        axes: decision coordinates (indices into ``DECISIONS``; with gamma, 3-D).
+        autodiff: second-order terms by autodiff (``[guidance] autodiff``).
+        objective: ``"power"`` (the paper's I) or ``"energy"`` (``[guidance] objective``).
+    """
 
     axes: tuple = (0, 1)
     autodiff: bool = False
-    OPTIONS: ClassVar = {"autodiff": ("autodiff", AUTODIFF)}
+    objective: str = "power"
+    OPTIONS: ClassVar = {"autodiff": ("autodiff", AUTODIFF), "objective": ("objective", OBJECTIVE)}
+
+    @property
+    def commands_flight_path(self) -> bool:
+        return DECISIONS.index("gamma") in self.axes
+
+    def problem(self, measurement, context) -> OneStepProblem:
+        return OneStepProblem(measurement, context, self.axes, self.autodiff, self.objective == "energy")
+
+
+@dataclass(frozen=True)
+class SingleShot(OneStep):
+    """The paper's single second-order step over ``axes`` (Newton's step; NOTES 4.v).  B_1,
+    B_2 and B_3 of the paper are its airspeed, heading and both-axes instances, B_4 (the
+    paper's 3 x 3 T2, which it derives but never flies) ``airspeed+heading+gamma``."""
 
     def update(self, measurement, state, context):
-        prob = OneStepProblem(measurement, context, self.axes, self.autodiff)
+        prob = self.problem(measurement, context)
         _, g, h = prob.second_order(prob.zero())
         u, ok, pd = newton_step(g, h)
         return _out(prob.command(prob.delta(u), ~pd, ~ok), state)
@@ -128,21 +139,18 @@ def _out(command_events, state):
 register("airspeed", SingleShot(_axes_of("airspeed")))
 register("heading", SingleShot(_axes_of("heading")))
 register("airspeed+heading", SingleShot(_axes_of("airspeed+heading")))
+register("airspeed+heading+gamma", SingleShot(_axes_of("airspeed+heading+gamma")))
 
 
 _DESCENT_FRACTIONS = (1.0, 0.5, 0.25, 0.125)
 
 
 @dataclass(frozen=True)
-class Safeguarded(Strategy):
+class Safeguarded(OneStep):
     """The paper's step where it is a descent to a minimum of the model, else a bounded descent."""
 
-    axes: tuple = (0, 1)
-    autodiff: bool = False
-    OPTIONS: ClassVar = {"autodiff": ("autodiff", AUTODIFF)}
-
     def update(self, measurement, state, context):
-        prob = OneStepProblem(measurement, context, self.axes, self.autodiff)
+        prob = self.problem(measurement, context)
         zero = prob.zero()
         i0, g, h = prob.second_order(zero)
         u_newton, ok, pd = newton_step(g, h)
@@ -162,6 +170,7 @@ class Safeguarded(Strategy):
 
 
 register("safeguarded", Safeguarded(_axes_of("airspeed+heading")))
+register("safeguarded_3d", Safeguarded(_axes_of("airspeed+heading+gamma")))
 
 
 _BACKTRACK = (1.0, 0.5, 0.25, 0.125)
@@ -169,38 +178,40 @@ TIE = 1e-12  # relative: grid points within this of the best count as ties -> sm
 
 
 @dataclass(frozen=True)
-class Exact(Strategy):
+class Exact(OneStep):
     """The minimizer of I over the allowed box (the oracle of the one-step problem).
 
     Attributes:
-        axes: decision coordinates.
-        grid: grid points per decision coordinate over its box (``[guidance] exact_grid``).
+        axes, autodiff, objective: as ``OneStep``.
+        grid: grid points per level-flight decision coordinate over its box (``[guidance] exact_grid``).
+        grid_gamma: grid points in dgamma of the 3-D instance (``[guidance] exact_grid_gamma``).
         iterations: projected-Newton refinements (``[guidance] exact_iterations``).
-        autodiff: second-order terms by autodiff.
     """
 
-    axes: tuple = (0, 1)
     grid: tuple = (9, 25)
+    grid_gamma: int = 7
     iterations: int = 8
-    autodiff: bool = False
     OPTIONS: ClassVar = {
         "exact_grid": ("grid", integers("exact: grid points per decision coordinate (dV, dPsi) of the initial search", 2,
                                         example="[9, 25]", default=[9, 25])),
+        "exact_grid_gamma": ("grid_gamma", integer("exact_3d: grid points in dgamma of the initial search", 2,
+                                                   example="7", default=7)),
         "exact_iterations": ("iterations", integer("exact: projected-Newton refinements of the best grid point", 0,
                                                    example="8", default=8)),
-        "autodiff": ("autodiff", AUTODIFF),
+        **OneStep.OPTIONS,
     }
 
     def check(self, table):
-        n = len(self.axes)
+        n = len([a for a in self.axes if DECISIONS[a] != "gamma"])
         grid = table["exact_grid"]
         return [] if len(grid) == n else [("exact_grid", grid, f"a list of {n} integers >= 2, one per decision coordinate")]
 
     def update(self, measurement, state, context):
-        prob = OneStepProblem(measurement, context, self.axes, self.autodiff)
+        prob = self.problem(measurement, context)
         dtype, n = prob.dtype, prob.size
         lo, hi = prob.bounds
-        points = [jnp.linspace(-1.0, 1.0, k, dtype=dtype) for k in self.grid]
+        counts = self.grid + ((self.grid_gamma,) if self.commands_flight_path else ())
+        points = [jnp.linspace(-1.0, 1.0, k, dtype=dtype) for k in counts]
         grid = jnp.stack(jnp.meshgrid(*points, indexing="ij"), -1).reshape(-1, n)
         grid = jnp.clip(grid, lo, hi)
         values = jax.vmap(prob.power)(grid)
@@ -219,7 +230,7 @@ class Exact(Strategy):
             free = ~held
             hf = jnp.where(free[:, None] & free[None, :], h, eye)
             gf = jnp.where(free, g, 0.0)
-            lam = jnp.maximum(0.0, 1e-8 - _min_eigenvalue(hf)) + 1e-12 * jnp.sqrt(_frobenius2(hf))
+            lam = jnp.maximum(0.0, 1e-8 - _min_eigenvalue(hf)) + 1e-12 * jnp.sqrt(frobenius2(hf))
             step, ok, _ = newton_step(gf, hf + lam * eye)
             trials = jnp.stack([jnp.clip(u + f * step, lo, hi) for f in _BACKTRACK])
             values = jax.vmap(prob.power)(trials)
@@ -236,3 +247,4 @@ class Exact(Strategy):
 
 
 register("exact", Exact(_axes_of("airspeed+heading")))
+register("exact_3d", Exact(_axes_of("airspeed+heading+gamma")))
