@@ -215,13 +215,14 @@ def shear_lines(ds) -> list[str]:
     return lines
 
 
-def write_section(report: Path, lines: list[str]):
+def write_section(report: Path, lines: list[str], head: str = SECTION, before: str = NEXT):
+    """Replace the report's section ``head`` with ``lines`` (or insert it before ``before``)."""
     text = report.read_text() if report.exists() else ""
     section = "\n".join(lines) + "\n"
-    start = text.find(SECTION)
-    end = text.find(NEXT)
+    start = text.find(head)
+    end = text.find(before)
     if start >= 0:
-        stop = text.find("\n## ", start + len(SECTION))
+        stop = text.find("\n## ", start + len(head))
         text = text[:start] + section + (text[stop + 1:] if stop >= 0 else "")
     elif end >= 0:
         text = text[:end] + section + text[end:]

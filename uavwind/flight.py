@@ -88,25 +88,30 @@ class Components(NamedTuple):
         strategy: the configured guidance strategy (``guidance.Strategy``).
         sensors: the sensor model (``sensors.SensorModel``).
         flight: the flight model, ``"3d"`` or ``"level"`` (``dynamics``; ``[simulation] flight``).
+        unpowered: the aircraft has no power authority (power_min = power_max): the tracking
+            law's flight-path channel also tracks the airspeed (``tracking``).
     """
 
     wind_model: WindModel
     strategy: Strategy
     sensors: SensorModel
     flight: str = "3d"
+    unpowered: bool = False
 
 
 class Work(NamedTuple):
-    """Integrals over the flight: int P dt, int V D dt, int V W_V' dt, int V sin(gamma) dt.
+    """Integrals over the flight: int P dt, int V D dt, int V W_V' dt, int V sin(gamma) dt, int W_h dt.
 
     Along the path P = d(V^2/2)/dt + V D + V sin(gamma) + V W_V' (V times Eq. VdotNormalized),
-    so these close the energy balance.
+    so the first four close the energy balance; with h' = V sin(gamma) + W_h the total
+    energy e = V^2/2 + h changes at e' = P - V D - V W_V' + W_h (``Summary.energy_rate``).
     """
 
     power: jnp.ndarray
     drag: jnp.ndarray
     wind: jnp.ndarray
     climb: jnp.ndarray
+    updraft: jnp.ndarray
 
 
 class Health(NamedTuple):
@@ -162,6 +167,9 @@ class Summary(NamedTuple):
         mean_power: (1/t_f) int P dt (the paper's measure), or NaN when any step was non-finite.
         energy_corrected_power: (int P dt - Delta(V^2/2) - int V sin(gamma) dt) / t_f: the mean
             power had the flight ended at its initial airspeed and altitude (NaN likewise).
+        energy_rate: the mean energy-state rate (1/t_f) int (P - V D - V W_V' + W_h) dt of
+            e = V^2/2 + h (normalized: times V_n it is the energy-height rate in ft/s), the
+            measure of an unpowered aircraft: negative unless it harvests (NaN likewise).
         final: the final flight state.
         work: the work integrals.
         health: the counters.
@@ -171,6 +179,7 @@ class Summary(NamedTuple):
 
     mean_power: jnp.ndarray
     energy_corrected_power: jnp.ndarray
+    energy_rate: jnp.ndarray
     final: FlightState
     work: Work
     health: Health
@@ -205,13 +214,15 @@ def _vector_field(model: Model, components: Components, command: Command, y, t, 
     level = components.flight == "level"
     wind = components.wind_model.sample(model.wind, flight.position, t)
     rates = wind_rates(flight, wind)
-    applied, flags = tracking.controls(flight, command, rates, model.aircraft, model.gains, anchor, elapsed, level)
+    applied, flags = tracking.controls(flight, command, rates, model.aircraft, model.gains, anchor, elapsed, level,
+                                       components.unpowered)
     v = flight.airspeed
     work_rate = Work(
         applied.power,
         v * drag(model.aircraft, v, applied.lift_coefficient),
         v * rates.along,
         v * sincos(flight.flight_path)[0],
+        wind.velocity[2],
     )
     return (derivatives(flight, applied, wind, rates, model.aircraft, level), work_rate), (applied, flags, wind)
 
@@ -230,7 +241,7 @@ def init(model: Model, strategy: Strategy) -> SimState:
     zeros3 = jnp.zeros(3, jnp.int32)
     return SimState(
         flight=flight,
-        work=Work(work_zero, work_zero, work_zero, work_zero),
+        work=Work(work_zero, work_zero, work_zero, work_zero, work_zero),
         actuators=Controls(wind_zero, wind_zero, wind_zero),  # replaced in ``run`` before stepping
         command=command,
         health=Health(jnp.int32(0), jnp.int32(0), zeros3, zeros3, jnp.zeros(4, jnp.int32), jnp.int32(0), jnp.int32(0), jnp.int32(0)),
@@ -344,7 +355,10 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
     mean_power = jnp.where(ok, final.work.power / duration, jnp.nan)
     kinetic = 0.5 * (final.flight.airspeed**2 - model.initial.airspeed**2)
     corrected = jnp.where(ok, (final.work.power - kinetic - final.work.climb) / duration, jnp.nan)
-    summary = Summary(mean_power, corrected, final.flight, final.work, final.health, final.command, final.strategy_state)
+    w = final.work
+    energy_rate = jnp.where(ok, (w.power - w.drag - w.wind + w.updraft) / duration, jnp.nan)
+    summary = Summary(mean_power, corrected, energy_rate, final.flight, final.work, final.health, final.command,
+                      final.strategy_state)
     if record:
         flat = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), records)
         return summary, flat

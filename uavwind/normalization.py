@@ -218,7 +218,8 @@ def normalize(cfg: Config) -> Problem:
         steps_per_update=int(steps_per_update),
         updates=int(round(sim["duration_s"] / gd["update_s"])),
     )
-    components = Components(wind_model, guidance.build(gd["strategy"], gd), sensor_model, sim["flight"])
+    components = Components(wind_model, guidance.build(gd["strategy"], gd), sensor_model, sim["flight"],
+                            unpowered=a["power_max"] == a["power_min"])
     return Problem(model, schedule, components, dtype, scales, int(cfg["wind"]["seed"]), cfg)
 
 

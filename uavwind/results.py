@@ -33,6 +33,8 @@ class SimulationResult:
         energy_corrected_power: the mean power had the flight ended at its initial airspeed
             and altitude (normalized; ``None`` likewise).  A strategy that descends or slows
             down is credited here with the energy it spent, not with a saving.
+        energy_rate_fts: the mean rate of the energy height h + V^2/(2 g) [ft/s] (``None``
+            likewise): for an unpowered aircraft, negative unless it harvests.
         trim_power: the no-wind trim power P_0 of the aircraft (normalized).
         final_state: final position [ft], airspeed [ft/s], heading and flight path [deg].
         health: counters and fractions of time each limit was active.
@@ -45,6 +47,7 @@ class SimulationResult:
     mean_power: float | None
     mean_power_hp: float | None
     energy_corrected_power: float | None
+    energy_rate_fts: float | None
     trim_power: float
     final_state: dict[str, float]
     health: dict[str, Any]
@@ -63,6 +66,7 @@ class SimulationResult:
             "mean_power": self.mean_power,
             "mean_power_hp": self.mean_power_hp,
             "energy_corrected_power": self.energy_corrected_power,
+            "energy_rate_fts": self.energy_rate_fts,
             "trim_power": self.trim_power,
             "final_state": self.final_state,
             "health": self.health,
@@ -107,7 +111,8 @@ class SimulationResult:
             )
             lines.append(
                 f"energy-corrected mean power {self.energy_corrected_power:.6f} "
-                f"(altitude change {signed(self.final_state['h_ft'], 0)} ft)"
+                f"(altitude change {signed(self.final_state['h_ft'], 0)} ft); "
+                f"energy-height rate {self.energy_rate_fts:+.4f} ft/s"
             )
         fs = self.final_state
         lines.append(

@@ -16,6 +16,16 @@ Departures from the paper, both reducing to it while no limit is active:
 * The power law uses the applied (bounded, rate-limited) C_L, so the airspeed channel
   cancels the drag that is really there.
 
+An aircraft without power authority (``unpowered``: power_min = power_max, a glider) cannot
+follow V_c with the power law, and a glide at a fixed gamma below the minimum-drag speed is
+speed-unstable (there dD/dV < 0).  Its flight-path channel therefore tracks
+
+    sin(gamma_t) = sin(gamma_c) + K_V (V - V_c)
+
+instead of gamma_c: in still air at gamma_c = the steady glide angle of V_c this gives
+V' = -(dD/dV + K_V)(V - V_c), stable for K_V > -dD/dV, and a commanded climb (gamma_c above
+that angle) is flown as a climb that trades airspeed.  Where V = V_c it is the paper's law.
+
 In the paper's level-flight model (``level``, gamma held at 0: ``dynamics``) C_L is Eq.
 CL_control taken literally, sqrt(lateral^2 + vertical^2) / (rho_bar V^2), the total lift
 the two laws ask for, then bounded and rate-limited like the 3-D one.  Unsaturated both
@@ -82,6 +92,7 @@ def controls(
     anchor: Controls,
     elapsed,
     level: bool = False,
+    unpowered: bool = False,
 ):
     """The applied controls and which limits were active.
 
@@ -93,6 +104,8 @@ def controls(
         elapsed: normalized time since the anchor; each control may differ from the
             anchor by at most its rate limit times ``elapsed``.
         level: (static) the paper's level-flight model: C_L from Eq. CL_control literally.
+        unpowered: (static) the aircraft has no power authority: the flight-path channel
+            also tracks the airspeed (module docstring).
 
     Returns:
         ``(Controls, LimitFlags)``.
@@ -101,7 +114,10 @@ def controls(
     sg, cg = sincos(g)
     # Numerator and denominator of the paper's tan(mu) law.
     lateral = rates.heading - v * cg * gains.k_psi * wrap_angle(state.heading - command.heading)
-    vertical = cg - rates.flight_path - v * gains.k_gamma * (g - command.flight_path)
+    target = command.flight_path
+    if unpowered:
+        target = jnp.arcsin(jnp.clip(sincos(target)[0] + gains.k_v * (v - command.airspeed), -1.0, 1.0))
+    vertical = cg - rates.flight_path - v * gains.k_gamma * (g - target)
     bank, bank_bound, bank_rate = _limit(
         arctan2(lateral, vertical), anchor.bank, elapsed, -aircraft.bank_max, aircraft.bank_max, aircraft.bank_rate
     )

@@ -68,6 +68,10 @@ VARIABLES: dict[str, Variable] = {v.name: v for v in (
     Variable("energy_corrected_power", "1", "energy-corrected mean power / (m g V_n)",
              lambda s, p: s.energy_corrected_power,
              description="mean power less the airspeed and altitude energy lost, per t_f (normalized); NaN likewise"),
+    Variable("energy_rate_fts", "ft/s", "mean energy-height rate d/dt(h + V^2/2g)",
+             lambda s, p: p.scales.to_fts(s.energy_rate),
+             description="(1/t_f) int (P - V D - V W_V' + W_h) dt of e = V^2/2 + h, as the rate of the energy height "
+                         "h + V^2/(2 g): the measure of an unpowered aircraft (negative unless it harvests); NaN likewise"),
     Variable("nonfinite_steps", "1", "RK4 steps with a non-finite result", lambda s, p: s.health.nonfinite_steps,
              **_COUNT),
     Variable("below_vmin_fraction", "1", "fraction of steps below V_min", _fraction_of_steps("below_vmin_steps")),
