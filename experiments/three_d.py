@@ -35,6 +35,111 @@ ZHAO_BETA = 0.0636  # 1/s: the offline optimum's minimum linear shear for an ene
 RUNS = (("vertical_gust", "vertical_gust.toml", None), ("turbulence_3d", "turbulence.toml", TURBULENCE_3D),
         ("glider", "glider.toml", None))
 
+MEASURES = (("energy_corrected_power", "energy-corrected"), ("mean_power", "paper's measure"))
+
+
+def header(ds, what: str) -> str:
+    cfg = ds.uavwind.config  # the sweep's own resolved config
+    return (f"Grid {ds.sizes['strategy']} strategies x {what} x {ds.sizes['seed']} seeds x {ds.sizes['heading']} headings, "
+            f"{cfg['simulation']['duration_s']:g} s flights at {1 / cfg['simulation']['dt_s']:g} Hz; 3-D strategies with "
+            f"|dgamma| <= {cfg['guidance']['dgamma_max_deg']:g} deg, altitude band {cfg['guidance']['altitude_band_ft']} ft, "
+            f"objective {cfg['guidance']['objective']!r}; wall time {ds.attrs['wall_time_s']:.0f} s on "
+            f"{ds.attrs.get('devices', '?')} CPU devices (shared); code hash {code_hash_of(ds)[:12]}.")
+
+
+def benefit_lines(ds, dim: str, label) -> list[str]:
+    """Benefit tables (both measures) of every strategy against ``dim``, the final altitudes and the envelope."""
+    names = [s for s in ds["strategy"].values if s != "reference"]
+    values = list(ds[dim].values)
+    lines = []
+    stats = {m: metrics.seed_statistics(metrics.benefit(ds, m)) for m, _ in MEASURES}
+    for measure, title in MEASURES:
+        st = stats[measure]
+        lines += [f"Benefit, {title} (mean over seeds [95 % interval]):", "",
+                  "| strategy | " + " | ".join(label(v) for v in values) + " |", "| --- |" + " --- |" * len(values)]
+        for s in names:
+            lines.append(f"| {s} | " + " | ".join(ci(st.sel({"strategy": s, dim: v})) for v in values) + " |")
+        lines.append("")
+    alt = ds["final_altitude_ft"].mean(("seed", "heading"))
+    outside = metrics.outside_envelope(ds)
+    flights = ds.sizes["seed"] * ds.sizes["heading"]
+    lines += ["Mean final altitude [ft] / flights outside the envelope (of " + f"{flights}):", "",
+              "| strategy | " + " | ".join(label(v) for v in values) + " |", "| --- |" + " --- |" * len(values)]
+    for s in ds["strategy"].values:
+        lines.append(f"| {s} | " + " | ".join(f"{float(alt.sel({'strategy': s, dim: v})):+.0f} / "
+                                             f"{int(outside.sel({'strategy': s, dim: v}))}" for v in values) + " |")
+    st = stats["energy_corrected_power"]
+    mean = {(s, v): float(st["mean"].sel({"strategy": s, dim: v})) for s in names for v in values}
+    lo = {(s, v): float(st["ci_low"].sel({"strategy": s, dim: v})) for s in names for v in values}
+    hi = {(s, v): float(st["ci_high"].sel({"strategy": s, dim: v})) for s in names for v in values}
+    gains = [(s, v) for s, v in mean if lo[s, v] > 0]
+    best = {v: max(names, key=lambda s: mean[s, v]) for v in values}
+    three_d = [s for s in names if uavwind.guidance.get(s).commands_flight_path]
+    level = [s for s in names if s not in three_d]
+    better = [(s, v) for s in three_d for v in values if lo[s, v] > max(hi[t, v] for t in level)]
+    lines += ["",
+              "* Energy-corrected, significant gains: " + (", ".join(f"{s} at {label(v)} ({pct(mean[s, v])})" for s, v in gains)
+                                                          or "none") + ". Best per value: "
+              + ", ".join(f"{label(v)} {best[v]} ({pct(mean[best[v], v])})" for v in values) + ".",
+              "* A 3-D strategy significantly above every level-flight one (energy-corrected): "
+              + (", ".join(f"{s} at {label(v)}" for s, v in better) or "nowhere") + ".", ""]
+    return lines
+
+
+def glider_lines(ds) -> list[str]:
+    """Energy-height rates of the glider against shear and the smallest shear that holds energy."""
+    cfg = ds.uavwind.config
+    names = list(ds["strategy"].values)
+    betas = [float(b) for b in ds["shear"].values]
+    rate = ds["energy_rate_fts"].isel(seed=0)  # one seed: the field is deterministic; intervals over headings
+    n = ds.sizes["heading"]
+    t = stats.t.ppf(0.975, n - 1)
+    mean, half = rate.mean("heading"), t * rate.std("heading", ddof=1) / np.sqrt(n)
+    outside = metrics.outside_envelope(ds)
+    lines = ["### Dynamic soaring: Zhao's glider in the linear shear layer", "",
+             f"`configs/glider.toml`: Zhao's glider (180 lb, S = 45.1 ft^2, C_D0 = {cfg['aircraft']['cd0']:g}, "
+             f"K = {cfg['aircraft']['k']:g}, (L/D)max 25.2, no power), sea level, bank <= {cfg['aircraft']['bank_max_deg']:g} deg, "
+             f"in W_x = beta z (toward +x, z the height above ground, {cfg['wind.boundary_layer']['height_ft']:g} ft at "
+             "the start). The measure is the energy-height rate d/dt(h + V^2/2g) averaged over the flight "
+             f"(`energy_rate_fts`), mean over the {n} initial headings [95 % Student-t interval over headings]. "
+             + header(ds, f"{len(betas)} shears"), "",
+             "| beta [1/s] | " + " | ".join(names) + " |", "| --- |" + " --- |" * len(names)]
+    for b in betas:
+        cells = [f"{float(mean.sel(strategy=s, shear=b)):+.2f} [{float(mean.sel(strategy=s, shear=b) - half.sel(strategy=s, shear=b)):+.2f}, "
+                 f"{float(mean.sel(strategy=s, shear=b) + half.sel(strategy=s, shear=b)):+.2f}] ({int(outside.sel(strategy=s, shear=b))})"
+                 for s in names]
+        lines.append(f"| {b:g} | " + " | ".join(cells) + " |")
+    lines += ["", "(In brackets: flights outside the envelope, of " + f"{n}, mostly above V_max = "
+              f"{cfg['aircraft']['v_max_fts']:g} ft/s.)", "",
+              "Smallest swept shear at which a strategy holds its total energy (heading-mean energy-height rate >= 0), "
+              "beside the offline optimum:", "", "| strategy | smallest beta [1/s] | inside the envelope there |", "| --- | --- | --- |"]
+    for s in names:
+        held = [b for b in betas if float(mean.sel(strategy=s, shear=b)) >= 0]
+        where = (f"{held[0]:g}", f"{n - int(outside.sel(strategy=s, shear=held[0]))} of {n}") if held else (f"none up to {betas[-1]:g}", "-")
+        lines.append(f"| {s} | {where[0]} | {where[1]} |")
+    lines += [f"| Zhao 2004, offline optimal control | {ZHAO_BETA:g} | (a periodic energy-neutral loop) |", ""]
+    return lines
+
+
+def section_lines(runs) -> list[str]:
+    gust, turb, glider = runs["vertical_gust"], runs["turbulence_3d"], runs["glider"]
+    g = gust.uavwind.config["wind.gust"]
+    lines = [SECTION, "",
+             "The paper's step in 3-D (issue #14): `airspeed+heading+gamma` (its B_4, derived and never flown), "
+             "`safeguarded_3d` and `exact_3d` minimize the 3-D projected power over (dV, dPsi, dgamma), beside the "
+             "level-flight strategies. Benefits against the reference flown through the same wind, mean over seeds with "
+             "95 % Student-t intervals.", "",
+             "### Sinusoidal vertical gust: benefit against wavelength", "",
+             f"`configs/vertical_gust.toml`: W_h = {g['amplitude_fts'][2]:g} ft/s x sin(2 pi s / d + phi) along the "
+             f"front (north), phi random per seed, the ScanEagle-like UAV. " + header(gust, f"{gust.sizes['gust_length']} wavelengths"), ""]
+    lines += benefit_lines(gust, "gust_length", lambda v: f"{v:g} ft")
+    lines += ["### Turbulence: benefit against intensity, 2-D and 3-D", "",
+              "`configs/turbulence.toml` (von Karman, isotropic: the vertical gusts have the sigma of the horizontal ones) "
+              "with the strategies above. " + header(turb, f"{turb.sizes['intensity']} intensities"), ""]
+    lines += benefit_lines(turb, "intensity", str)
+    lines += glider_lines(glider)
+    return lines
+
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -51,7 +156,7 @@ def main(argv=None):
     if args.sweeps_only:
         return 0
     lines = section_lines(runs)
-    write_section(Path(args.report), lines)
+    write_section(Path(args.report), lines, SECTION, "## Health")
     print(f"wrote the {SECTION[3:]} section of {args.report}")
     return 0
 

@@ -154,13 +154,17 @@ def test_cli_check_hessian_json(capsys):
     assert report["passed"] is True
 
 
-def test_cli_check_hessian_nonfinite_error_fails_and_prints_strict_json(capsys, monkeypatch):
-    """A NaN error (here T2's, compared second) fails the check, and --json prints null for it."""
+@pytest.mark.parametrize("bad", ["max_rel_error_t2", "max_rel_error_t2_3d"])
+def test_cli_check_hessian_nonfinite_error_fails_and_prints_strict_json(capsys, monkeypatch, bad):
+    """A NaN error (T2's, compared after T1's; level or 3-D) fails the check, and --json prints null for it."""
     from uavwind.guidance import check
 
     fake = {"samples": 1, "seed": 0, "dtype": "float64", "min_abs_q_over_c2": 1.0,
-            "max_abs_error_t1": 0.0, "max_rel_error_t1": 1e-16, "max_abs_error_t2": float("nan"),
-            "max_rel_error_t2": float("nan"), "worst_t1": {"kind": "linear"}, "worst_t2": {"kind": "linear"}}
+            "max_abs_error_t1": 0.0, "max_rel_error_t1": 1e-16, "max_abs_error_t2": 0.0,
+            "max_rel_error_t2": 1e-16, "worst_t1": {"kind": "linear"}, "worst_t2": {"kind": "linear"},
+            "max_abs_error_t1_3d": 0.0, "max_rel_error_t1_3d": 1e-16, "max_abs_error_t2_3d": 0.0, "max_rel_error_t2_3d": 1e-16,
+            "singular_projections_3d": 0}
+    fake[bad] = float("nan")
     monkeypatch.setattr(check, "check_hessian", lambda prob, samples, seed: dict(fake))
 
     def strict(constant):
@@ -168,7 +172,7 @@ def test_cli_check_hessian_nonfinite_error_fails_and_prints_strict_json(capsys, 
 
     rc = cli.main(["check-hessian", "--samples", "1", "--json"])
     report = json.loads(capsys.readouterr().out, parse_constant=strict)
-    assert rc == 1 and report["passed"] is False and report["max_rel_error_t2"] is None
+    assert rc == 1 and report["passed"] is False and report[bad] is None
 
 
 def test_cli_check_hessian_fails_below_round_off(capsys):

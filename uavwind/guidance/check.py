@@ -27,7 +27,7 @@ from ..dynamics import FlightState
 from ..wind import sinusoidal, turbulence
 from ..wind.base import WindSample
 from .projected_power import LevelWind, projected_power, q_level
-from .projected_power_3d import derivatives_3d, projected_power_3d, projection_is_singular
+from .projected_power_3d import derivatives_3d, projected_power_3d, projection_is_singular_3d
 from .second_order import derivatives
 
 
@@ -153,7 +153,7 @@ def _compare_3d(delta, state, wind, aircraft, params):
             closed = derivatives_3d(d, st, w, aircraft, dt, energy)
             f = lambda x: projected_power_3d(x, st, w, aircraft, dt, energy)
             out.append((closed.gradient, closed.hessian, jax.grad(f)(d), jax.hessian(f)(d)))
-        return out, projection_is_singular(w, dt)
+        return out, projection_is_singular_3d(w, dt)
 
     return jax.vmap(one)(delta, state, wind)
 

@@ -34,8 +34,8 @@ from ..aircraft import v_min
 from ..sensors import Measurement
 from ..tracking import Command
 from .base import GuidanceContext, GuidanceEvents
-from . import projected_power_3d as spatial
 from .projected_power import LevelWind, projected_power, projection_is_singular
+from .projected_power_3d import derivatives_3d, projected_power_3d, projection_is_singular_3d
 from .second_order import derivatives
 
 DECISIONS = ("airspeed", "heading", "gamma")
@@ -74,7 +74,7 @@ class OneStepProblem:
             low, high = self._band_flight_path(p)
             lower.append(jnp.clip(low - self.state.flight_path, -p.dgamma_max, p.dgamma_max))
             upper.append(jnp.clip(high - self.state.flight_path, -p.dgamma_max, p.dgamma_max))
-            self.singular_projection = spatial.projection_is_singular(self.wind, p.update_interval)
+            self.singular_projection = projection_is_singular_3d(self.wind, p.update_interval)
         else:
             self.wind = LevelWind.of(measurement.wind)
             self.singular_projection = projection_is_singular(self.wind, p.update_interval)
@@ -139,7 +139,7 @@ class OneStepProblem:
         """The projected power I at u (Eq. minPbar3 at t0 + Delta t)."""
         p = self.ctx.params
         if self.spatial:
-            return spatial.projected_power_3d(self.delta(u), self.state, self.wind, self.ctx.aircraft, p.update_interval,
+            return projected_power_3d(self.delta(u), self.state, self.wind, self.ctx.aircraft, p.update_interval,
                                               self.energy)
         return projected_power(self.delta(u), self.v0, self.psi0, self.wind, self.ctx.aircraft, p.update_interval)
 
@@ -149,7 +149,7 @@ class OneStepProblem:
             return self.power(u), jax.grad(self.power)(u), jax.hessian(self.power)(u)
         p = self.ctx.params
         if self.spatial:
-            so = spatial.derivatives_3d(self.delta(u), self.state, self.wind, self.ctx.aircraft, p.update_interval, self.energy)
+            so = derivatives_3d(self.delta(u), self.state, self.wind, self.ctx.aircraft, p.update_interval, self.energy)
         else:
             so = derivatives(self.delta(u), self.v0, self.psi0, self.wind, self.ctx.aircraft, p.update_interval)
         # Chain rule on the scaling, then the decision coordinates' entries.

@@ -55,7 +55,7 @@ def _system(wind: WindSample, dt):
     return determinant_adjugate(c * eye - wind.gradient)
 
 
-def projection_is_singular(wind: WindSample, dt):
+def projection_is_singular_3d(wind: WindSample, dt):
     """True where |Q| < SINGULAR_Q3 c^3 or Q is not finite: the projected position is void."""
     q, _ = _system(wind, dt)
     return ~((jnp.abs(q) >= SINGULAR_Q3 * (2.0 / dt) ** 3) & jnp.isfinite(q))
@@ -83,7 +83,7 @@ def _power(delta, state: FlightState, wind: WindSample, aircraft: Aircraft, dt, 
     air = [v * e for e in e_v]
     w0, g, wt = wind.velocity, wind.gradient, wind.rate
     q, adj = _system(wind, dt)
-    q = jnp.where(projection_is_singular(wind, dt), 1.0, q)  # guarded; callers count the event
+    q = jnp.where(projection_is_singular_3d(wind, dt), 1.0, q)  # guarded; callers count the event
     b = [a0[i] + air[i] + 2.0 * w0[i] + wt[i] * dt for i in range(3)]
     dr = [x / q for x in _matvec(adj, b)]
     gdr = _matvec(g, dr)
