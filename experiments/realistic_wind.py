@@ -231,13 +231,18 @@ def write_section(report: Path, lines: list[str], head: str = SECTION, before: s
     report.write_text(text)
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(HERE / "results" / "realistic"))
+def parser(doc: str, results: str) -> argparse.ArgumentParser:
+    """The options of a script that sweeps into ``experiments/results/RESULTS`` and writes a report section."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--out", default=str(HERE / "results" / results))
     ap.add_argument("--report", default=str(HERE / "REPORT.md"))
     ap.add_argument("--from-results", action="store_true", help="write the section from --out without simulating")
     ap.add_argument("--resume", action="store_true", help="finish the sweeps in --out; a sweep not started yet is started")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None):
+    args = parser(__doc__, "realistic").parse_args(argv)
     uavwind.setup()
     out = Path(args.out)
     runs = {}

@@ -14,7 +14,6 @@ keeps it).  The statements are made from the numbers; nothing here is tuned.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -25,7 +24,7 @@ import uavwind
 from uavwind import metrics
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from realistic_wind import ci, code_hash_of, pct, run, write_section  # noqa: E402
+from realistic_wind import ci, code_hash_of, parser, pct, run, write_section  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SECTION = "## 3-D"
@@ -118,6 +117,18 @@ def glider_lines(ds) -> list[str]:
         where = (f"{held[0]:g}", f"{n - int(outside.sel(strategy=s, shear=held[0]))} of {n}") if held else (f"none up to {betas[-1]:g}", "-")
         lines.append(f"| {s} | {where[0]} | {where[1]} |")
     lines += [f"| Zhao 2004, offline optimal control | {ZHAO_BETA:g} | (a periodic energy-neutral loop) |", ""]
+    zhao = min(betas, key=lambda b: abs(b - ZHAO_BETA))
+    ref = float(mean.sel(strategy="reference", shear=zhao))
+    best = max(names, key=lambda s: float(mean.sel(strategy=s, shear=zhao)))
+    top = float(ds["final_altitude_ft"].isel(seed=0).sel(shear=betas[-1]).max())
+    lines += [f"* At Zhao's shear ({zhao:g} 1/s) the best strategy is {best} "
+              f"({float(mean.sel(strategy=best, shear=zhao)):+.2f} ft/s; the reference's minimum-sink glide "
+              f"{ref:+.2f} ft/s): no one-step strategy comes near an energy-neutral flight there. The offline optimum is "
+              "a planned closed loop (climb into the wind, turn, dive downwind); a step that sees one update ahead "
+              "(and turns at most dpsi_max per update) does not find it: the receding-horizon planner's question (issue #15).",
+              f"* Where a strategy gains (beta = {betas[-1]:g}), every such flight leaves the envelope: the linear layer "
+              f"grows without bound with height, and the highest flight ends {top:+.0f} ft from its start, where the "
+              "wind is hundreds of ft/s. Those are numbers of the model, not of a glider.", ""]
     return lines
 
 
@@ -131,8 +142,18 @@ def section_lines(runs) -> list[str]:
              "95 % Student-t intervals.", "",
              "### Sinusoidal vertical gust: benefit against wavelength", "",
              f"`configs/vertical_gust.toml`: W_h = {g['amplitude_fts'][2]:g} ft/s x sin(2 pi s / d + phi) along the "
-             f"front (north), phi random per seed, the ScanEagle-like UAV. " + header(gust, f"{gust.sizes['gust_length']} wavelengths"), ""]
+             f"front (north), phi random per seed, the ScanEagle-like UAV. " + header(gust, f"{gust.sizes['gust_length']} wavelengths")
+             + " The sweeps of the two powered grids ran on code whose hash differs from the glider's only by an import "
+               "(``problem.py`` imports the 3-D projection by name; a subset rerun by the final code is bit-identical: "
+               "see the issue's note).", ""]
     lines += benefit_lines(gust, "gust_length", lambda v: f"{v:g} ft")
+    lines += ["* The 3-D strategies with the paper's I (objective 'power') spend altitude: its V sin(gamma) term makes a "
+              "descent look like a saving, so they dive to the band's floor (final altitudes near -100 ft above) and "
+              "the paper's measure credits them with the energy spent (compare the two tables).",
+              "* The band is a bound on the one-step problem's projected climb, not on the flight: where the band "
+              "forces a climb and the I prefers the least climb power, `exact_3d` commands V_min, its lift saturates at "
+              "C_Lmax and a downdraft carries it down (a single flight at 10,000 ft and heading 0, traced: V_c = 68.2 "
+              "ft/s, C_L = 1.4, P = 0 and -9.5 ft/s of downdraft for minutes; final altitudes above).", ""]
     lines += ["### Turbulence: benefit against intensity, 2-D and 3-D", "",
               "`configs/turbulence.toml` (von Karman, isotropic: the vertical gusts have the sigma of the horizontal ones) "
               "with the strategies above. " + header(turb, f"{turb.sizes['intensity']} intensities"), ""]
@@ -142,11 +163,7 @@ def section_lines(runs) -> list[str]:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(HERE / "results" / "three_d"))
-    ap.add_argument("--report", default=str(HERE / "REPORT.md"))
-    ap.add_argument("--from-results", action="store_true", help="write the section from --out without simulating")
-    ap.add_argument("--resume", action="store_true", help="finish the sweeps in --out; a sweep not started yet is started")
+    ap = parser(__doc__, "three_d")
     ap.add_argument("--sweeps-only", action="store_true", help="run the sweeps, write nothing")
     args = ap.parse_args(argv)
     uavwind.setup()
