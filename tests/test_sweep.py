@@ -53,7 +53,7 @@ def test_sweep_equals_single_flights(small_sweep):
         # Every variable of the table, against the single flight's own account of it.
         h, fs = r.health, r.final_state
         single = {
-            "mean_power": r.mean_power, "energy_corrected_power": r.energy_corrected_power,
+            "mean_power": r.mean_power, "energy_corrected_power": r.energy_corrected_power, "energy_rate_fts": r.energy_rate_fts,
             "nonfinite_steps": h["nonfinite_steps"], "below_vmin_fraction": h["below_vmin_fraction"],
             "bound_fraction": list(h["bound_fraction"].values()), "rate_fraction": list(h["rate_fraction"].values()),
             "guidance_events": list(h["guidance_events"].values()),
