@@ -124,12 +124,9 @@ def _samples_3d(key, n, aircraft, params, scales):
     cross = jnp.zeros((n, 3, 3), dtype).at[:, 0, 1].set(skew[:, 2]).at[:, 1, 0].set(-skew[:, 2]).at[:, 0, 2].set(
         -skew[:, 1]).at[:, 2, 0].set(skew[:, 1]).at[:, 1, 2].set(skew[:, 0]).at[:, 2, 1].set(-skew[:, 0])
     g_sing = c * (1.0 - eps)[:, None, None] * jnp.eye(3, dtype=dtype) + cross
-    spec = turbulence.TurbulenceSpec(
-        sigma=jnp.asarray(scales.speed(10.0), dtype), length_scale=jnp.asarray(scales.length(1750.0), dtype),
-        dryden=jnp.asarray(0.0, dtype),
-        shell_edges=jnp.asarray(np.geomspace(scales.frequency(2 * np.pi / 1e5), scales.frequency(2 * np.pi / 80.0), 65), dtype),
-        mean_velocity=jnp.asarray([scales.speed(20.0), 0.0, 0.0], dtype), advection=jnp.asarray([scales.speed(20.0), 0.0, 0.0], dtype),
-    )
+    table = {**{k: key.default for k, key in turbulence.KEYS.items()}, "sigma_fts": 10.0, "length_scale_ft": 1750.0,
+             "modes": 64, "mean_direction_deg": 90.0}
+    spec = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), turbulence.normalize(table, scales))
     field = turbulence.realize(spec, ks[10])
     points = u(ks[11], (n, 4), -200.0, 200.0)
     w_turb = jax.vmap(lambda x: turbulence.sample(field, x[:3], x[3]))(points)

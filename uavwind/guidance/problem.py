@@ -39,6 +39,7 @@ from .projected_power_3d import derivatives_3d, projected_power_3d, projection_i
 from .second_order import derivatives
 
 DECISIONS = ("airspeed", "heading", "gamma")
+GAMMA = DECISIONS.index("gamma")  # a problem whose axes include it is the 3-D one
 
 
 class OneStepProblem:
@@ -61,7 +62,7 @@ class OneStepProblem:
         self.ctx = context
         self.axes = tuple(axes)
         self.autodiff = autodiff
-        self.spatial = 2 in self.axes
+        self.spatial = GAMMA in self.axes
         self.energy = energy
         p, ac = context.params, context.aircraft
         dims = len(DECISIONS) if self.spatial else 2
@@ -139,8 +140,7 @@ class OneStepProblem:
         """The projected power I at u (Eq. minPbar3 at t0 + Delta t)."""
         p = self.ctx.params
         if self.spatial:
-            return projected_power_3d(self.delta(u), self.state, self.wind, self.ctx.aircraft, p.update_interval,
-                                              self.energy)
+            return projected_power_3d(self.delta(u), self.state, self.wind, self.ctx.aircraft, p.update_interval, self.energy)
         return projected_power(self.delta(u), self.v0, self.psi0, self.wind, self.ctx.aircraft, p.update_interval)
 
     def second_order(self, u):

@@ -35,7 +35,7 @@ from ..settings import boolean, choice, integer, integers
 from ..wind.base import ordered_sum
 from .base import Strategy, register
 from .linalg import determinant_adjugate, frobenius2
-from .problem import DECISIONS, OneStepProblem
+from .problem import DECISIONS, GAMMA, OneStepProblem
 
 # A system is treated as singular below this determinant relative to |T2|_F^n (n = 1, 2, 3):
 # 1e-6 per dimension, so a 2x2 system is singular below 1e-12 |T2|_F^2.
@@ -111,7 +111,7 @@ class OneStep(Strategy):
 
     @property
     def commands_flight_path(self) -> bool:
-        return DECISIONS.index("gamma") in self.axes
+        return GAMMA in self.axes
 
     def problem(self, measurement, context) -> OneStepProblem:
         return OneStepProblem(measurement, context, self.axes, self.autodiff, self.objective == "energy")
@@ -202,7 +202,7 @@ class Exact(OneStep):
     }
 
     def check(self, table):
-        n = len([a for a in self.axes if DECISIONS[a] != "gamma"])
+        n = len([a for a in self.axes if a != GAMMA])
         grid = table["exact_grid"]
         return [] if len(grid) == n else [("exact_grid", grid, f"a list of {n} integers >= 2, one per decision coordinate")]
 
