@@ -22,6 +22,7 @@ from scipy import stats
 
 import uavwind
 from uavwind import metrics
+from uavwind.aircraft import v_min
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from realistic_wind import ci, code_hash_of, parser, pct, run, write_section  # noqa: E402
@@ -117,6 +118,13 @@ def glider_lines(ds) -> list[str]:
         where = (f"{held[0]:g}", f"{n - int(outside.sel(strategy=s, shear=held[0]))} of {n}") if held else (f"none up to {betas[-1]:g}", "-")
         lines.append(f"| {s} | {where[0]} | {where[1]} |")
     lines += [f"| Zhao 2004, offline optimal control | {ZHAO_BETA:g} | (a periodic energy-neutral loop) |", ""]
+    calm = {s: float(mean.sel(strategy=s, shear=betas[0])) for s in names}
+    worse = [s for s in names if calm[s] < calm["reference"] - 0.01]
+    lines += [f"* In still air (beta = {betas[0]:g}) " + (", ".join(f"{s} has {calm[s]:+.2f} ft/s" for s in worse)
+              or "no strategy loses more than the reference") + f" against the reference's {calm['reference']:+.2f}: "
+              "the projection's steady lift rho_bar V^2 C_L = cos(gamma) - W_gamma' makes any steep flight path look "
+              "cheaper in induced drag, so J too prefers climbs and dives the glider cannot hold."
+              if worse else "* In still air every strategy loses what the reference loses.", ""]
     zhao = min(betas, key=lambda b: abs(b - ZHAO_BETA))
     ref = float(mean.sel(strategy="reference", shear=zhao))
     best = max(names, key=lambda s: float(mean.sel(strategy=s, shear=zhao)))
@@ -132,6 +140,44 @@ def glider_lines(ds) -> list[str]:
     return lines
 
 
+def descent_lines(ds) -> list[str]:
+    """Where the 3-D strategies' altitude goes, from the sweep and one traced flight of its config."""
+    cfg = ds.uavwind.config
+    floor = cfg["guidance"]["altitude_band_ft"][0]
+    three_d = [s for s in ds["strategy"].values if uavwind.guidance.get(s).commands_flight_path]
+    final = ds["final_altitude_ft"]
+    median = {s: float(final.sel(strategy=s).median()) for s in three_d}
+    gap = metrics.benefit(ds, "mean_power") - metrics.benefit(ds, "energy_corrected_power")
+    gap = {s: float(gap.sel(strategy=s).mean()) for s in three_d}
+    # The deepest flight of the strategy that falls furthest, flown again and traced.
+    worst = min(three_d, key=lambda s: float(final.sel(strategy=s).min()))
+    at = final.sel(strategy=worst).argmin(...)
+    point = {d: ds[d].values[int(i)] for d, i in at.items()}
+    flown = uavwind.simulate(cfg, {"guidance.strategy": worst, "simulation.heading_deg": float(point["heading"]),
+                                   "wind.gust.length_ft": float(point["gust_length"])},
+                             seed_index=int(point["seed"]), record=True)
+    trace, again = flown.trajectory, flown.final_state["h_ft"] == float(final.sel(strategy=worst).min())
+    below = trace["h_ft"] < floor
+    stalled = below & (trace["lift_coefficient"] >= cfg["aircraft"]["cl_max"] - 1e-9)
+    lines = [f"* Altitude: median final altitude of the 3-D strategies over every flight, with the band's floor at "
+             f"{floor:g} ft: " + ", ".join(f"{s} {median[s]:+.0f} ft" for s in three_d) + ". The paper's measure "
+             "less the energy-corrected benefit, mean over the grid: " + ", ".join(f"{s} {100 * gap[s]:+.1f}" for s in three_d)
+             + " points on average" + (": " + ", ".join(s for s in three_d if gap[s] > 0.01) + " credited by the paper's "
+                                       "measure with altitude spent (with objective 'power' the I's V sin(gamma) makes a "
+                                       "descent look like a saving)." if any(gap[s] > 0.01 for s in three_d) else "."),
+             f"* The band bounds the one-step problem's projected climb, not the flight. The deepest flight ({worst}, "
+             f"wavelength {float(point['gust_length']):g} ft, heading {float(point['heading']):g} deg, seed "
+             f"{int(point['seed'])}; final altitude {flown.final_state['h_ft']:+.0f} ft, "
+             f"{'as in the sweep, bit for bit' if again else 'NOT the sweep value'}), flown again and traced: below the band's floor {100 * below.mean():.0f} % of the "
+             f"time; there its C_L is at C_Lmax {100 * stalled.sum() / max(below.sum(), 1):.0f} % of the time, its "
+             f"mean airspeed command {trace['airspeed_command_fts'][below].mean():.1f} ft/s (V_min "
+             f"{float(uavwind.problem(cfg).scales.to_fts(v_min(uavwind.problem(cfg).model.aircraft))):.1f}), its mean "
+             f"power {trace['power'][below].mean():.4f} (normalized) and the mean vertical wind it meets "
+             f"{trace['wind_h_fts'][below].mean():+.1f} ft/s: the band forces a climb, the I prefers the least climb "
+             "power (the lowest speed), the lift saturates and the air carries the aircraft down.", ""]
+    return lines
+
+
 def section_lines(runs) -> list[str]:
     gust, turb, glider = runs["vertical_gust"], runs["turbulence_3d"], runs["glider"]
     g = gust.uavwind.config["wind.gust"]
@@ -143,17 +189,11 @@ def section_lines(runs) -> list[str]:
              "### Sinusoidal vertical gust: benefit against wavelength", "",
              f"`configs/vertical_gust.toml`: W_h = {g['amplitude_fts'][2]:g} ft/s x sin(2 pi s / d + phi) along the "
              f"front (north), phi random per seed, the ScanEagle-like UAV. " + header(gust, f"{gust.sizes['gust_length']} wavelengths")
-             + " The sweeps of the two powered grids ran on code whose hash differs from the glider's only by an import "
-               "(``problem.py`` imports the 3-D projection by name; a subset rerun by the final code is bit-identical: "
-               "see the issue's note).", ""]
+             + " The sweeps ran on code (hashes above) that differs from the final code of issue #14 by renames and "
+               "imports only; a subset of this grid (every strategy, 2 wavelengths, seed 0, 2 headings) rerun by the "
+               "final code is bit-identical in every variable.", ""]
     lines += benefit_lines(gust, "gust_length", lambda v: f"{v:g} ft")
-    lines += ["* The 3-D strategies with the paper's I (objective 'power') spend altitude: its V sin(gamma) term makes a "
-              "descent look like a saving, so they dive to the band's floor (final altitudes near -100 ft above) and "
-              "the paper's measure credits them with the energy spent (compare the two tables).",
-              "* The band is a bound on the one-step problem's projected climb, not on the flight: where the band "
-              "forces a climb and the I prefers the least climb power, `exact_3d` commands V_min, its lift saturates at "
-              "C_Lmax and a downdraft carries it down (a single flight at 10,000 ft and heading 0, traced: V_c = 68.2 "
-              "ft/s, C_L = 1.4, P = 0 and -9.5 ft/s of downdraft for minutes; final altitudes above).", ""]
+    lines += descent_lines(gust)
     lines += ["### Turbulence: benefit against intensity, 2-D and 3-D", "",
               "`configs/turbulence.toml` (von Karman, isotropic: the vertical gusts have the sigma of the horizontal ones) "
               "with the strategies above. " + header(turb, f"{turb.sizes['intensity']} intensities"), ""]
