@@ -174,6 +174,19 @@ def test_glider_energy_rate_closes_the_balance_and_is_the_drag_work_in_calm_air(
         assert result.energy_rate_fts == pytest.approx(change, rel=1e-6)
 
 
+def test_glider_reference_sinks_at_the_closed_form_minimum_sink(sim):
+    """Started on its steady glide in still air, the reference's energy-height rate is
+    -V D(V_ref, C_L = cos(gamma_ref)/(rho_bar V_ref^2)) (normalized x V_n), the closed form of
+    the minimum-sink glide, and its altitude falls at V_ref sin(gamma_ref)."""
+    r = sim(GLIDER, {"simulation.duration_s": 40.0, "wind.boundary_layer.shear_per_s": 0.0})
+    ac = uavwind.problem(GLIDER).model.aircraft
+    v, gamma = float(v_ref(ac)), float(reference_flight_path(ac))
+    cl = np.cos(gamma) / (float(ac.rho_bar) * v**2)
+    v_n = r.config["aircraft"]["v_max_fts"]
+    assert r.energy_rate_fts == pytest.approx(-v * float(drag(ac, v, cl)) * v_n, rel=1e-9)
+    assert r.final_state["h_ft"] / 40.0 == pytest.approx(v * np.sin(gamma) * v_n, rel=1e-9)
+
+
 def test_unpowered_aircraft_holds_its_airspeed_command(sim):
     """Started 5 ft/s above V_ref in calm air, the glider's reference returns to V_ref (the
     flight-path channel tracks the airspeed); at a fixed gamma it would not (below the
