@@ -87,6 +87,9 @@ def test_check_hessian_matches_autodiff(problem, seed):
     # Two different computations (chain rule vs autodiff) differ by round-off somewhere: an
     # error of exactly zero would mean the check compared a result with itself.
     assert report["max_abs_error_t1"] > 0.0 or report["max_abs_error_t2"] > 0.0
+    # 3-D: the closed form on jets against autodiff, both objectives, vertical wind and gradients included.
+    assert report["max_rel_error_t1_3d"] < 1e-10 and report["max_rel_error_t2_3d"] < 1e-10
+    assert report["max_abs_error_t1_3d"] > 0.0 or report["max_abs_error_t2_3d"] > 0.0
 
 
 def _own_samples(n, aircraft, params, seed=11):
@@ -144,13 +147,16 @@ def test_closed_form_matches_autodiff_own_samples(problem):
 
 
 def test_cli_check_hessian_json(capsys):
-    rc = cli.main(["check-hessian", "--samples", "200", "--json"])
+    # 1000 samples: the shapes of test_check_hessian_matches_autodiff, so the compiled check is shared.
+    rc = cli.main(["check-hessian", "--samples", "1000", "--json"])
     out = capsys.readouterr().out
     report = json.loads(out)
     assert rc == 0
-    assert report["samples"] == 200
+    assert report["samples"] == 1000
     assert report["max_rel_error_t1"] < 1e-10
     assert report["max_rel_error_t2"] < 1e-10
+    assert report["max_rel_error_t1_3d"] < 1e-10
+    assert report["max_rel_error_t2_3d"] < 1e-10
     assert report["passed"] is True
 
 
@@ -176,7 +182,7 @@ def test_cli_check_hessian_nonfinite_error_fails_and_prints_strict_json(capsys, 
 
 
 def test_cli_check_hessian_fails_below_round_off(capsys):
-    rc = cli.main(["check-hessian", "--samples", "200", "--tolerance", "1e-30", "--json"])
+    rc = cli.main(["check-hessian", "--samples", "1000", "--tolerance", "1e-30", "--json"])
     report = json.loads(capsys.readouterr().out)
     assert rc != 0
     assert report["passed"] is False
