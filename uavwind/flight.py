@@ -3,13 +3,8 @@
 Time is organised as ``updates`` guidance intervals of ``steps_per_update`` RK4 steps:
 an outer scan recomputes the command from the in-situ measurement at the start of each
 interval and holds it; an inner scan integrates the tracking loop.  No Python loop runs
-over time, and everything composes under ``jit`` and ``vmap``.
-
-Controls and rate limits.  The feedback laws are evaluated at every RK4 stage, so while
-no limit is active the integrated system is exactly the feedback-linearized one.  The
-control applied at the start of step k may differ from that of step k-1 by at most
-rate * dt; within the step, each stage's control may differ from the step's start value
-by at most rate * (stage time - step start).  The step-start control is the actuator state.
+over time, and everything composes under ``jit`` and ``vmap``.  One step is
+``closed_loop.advance`` (dynamics, tracking and rate limits) plus the health counters.
 """
 
 from __future__ import annotations
@@ -20,14 +15,13 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import tracking
-from .aircraft import Aircraft, drag, load_factor, reference_flight_path, v_min, v_ref
-from .dynamics import Controls, FlightState, derivatives, rk4_step, wind_rates
+from .aircraft import Aircraft, load_factor, reference_flight_path, v_min, v_ref
+from .closed_loop import Loop, Work, advance, vector_field
+from .dynamics import Controls, FlightState
 from .guidance.base import GuidanceContext, GuidanceParams, Strategy
 from .sensors import SensorModel
 from .tracking import Command, TrackingGains
-from .trig import sincos
-from .wind.base import WindModel, WindSample
+from .wind.base import WindModel
 
 
 class Schedule(NamedTuple):
@@ -97,21 +91,6 @@ class Components(NamedTuple):
     sensors: SensorModel
     flight: str = "3d"
     unpowered: bool = False
-
-
-class Work(NamedTuple):
-    """Integrals over the flight: int P dt, int V D dt, int V W_V' dt, int V sin(gamma) dt, int W_h dt.
-
-    Along the path P = d(V^2/2)/dt + V D + V sin(gamma) + V W_V' (V times Eq. VdotNormalized),
-    so the first four close the energy balance; with h' = V sin(gamma) + W_h the total
-    energy e = V^2/2 + h changes at e' = P - V D - V W_V' + W_h (``Summary.energy_rate``).
-    """
-
-    power: jnp.ndarray
-    drag: jnp.ndarray
-    wind: jnp.ndarray
-    climb: jnp.ndarray
-    updraft: jnp.ndarray
 
 
 class Health(NamedTuple):
@@ -205,26 +184,19 @@ def reference_command(model: Model) -> Command:
     return Command(v_ref(model.aircraft), heading, reference_flight_path(model.aircraft) + jnp.zeros_like(heading))
 
 
-def _context(model: Model) -> GuidanceContext:
-    return GuidanceContext(model.aircraft, model.guidance, reference_command(model))
+def _loop(model: Model, components: Components) -> Loop:
+    """The closed loop of a flight, in its true (realized) wind field."""
+    return Loop(model.aircraft, model.gains, lambda r, t: components.wind_model.sample(model.wind, r, t),
+                components.flight, components.unpowered)
 
 
-def _vector_field(model: Model, components: Components, command: Command, y, t, anchor: Controls, elapsed):
-    flight, _ = y
-    level = components.flight == "level"
-    wind = components.wind_model.sample(model.wind, flight.position, t)
-    rates = wind_rates(flight, wind)
-    applied, flags = tracking.controls(flight, command, rates, model.aircraft, model.gains, anchor, elapsed, level,
-                                       components.unpowered)
-    v = flight.airspeed
-    work_rate = Work(
-        applied.power,
-        v * drag(model.aircraft, v, applied.lift_coefficient),
-        v * rates.along,
-        v * sincos(flight.flight_path)[0],
-        wind.velocity[2],
-    )
-    return (derivatives(flight, applied, wind, rates, model.aircraft, level), work_rate), (applied, flags, wind)
+def _context(model: Model, components: Components | None = None, state: "SimState | None" = None, t=None) -> GuidanceContext:
+    """The guidance context; at an update (``state`` given) with the time, the actuator state
+    and the closed loop (``GuidanceContext``)."""
+    if state is None:
+        return GuidanceContext(model.aircraft, model.guidance, reference_command(model))
+    return GuidanceContext(model.aircraft, model.guidance, reference_command(model), t, state.actuators,
+                           _loop(model, components))
 
 
 def init(model: Model, strategy: Strategy) -> SimState:
@@ -250,30 +222,12 @@ def init(model: Model, strategy: Strategy) -> SimState:
     )
 
 
-def _no_flags():
-    false3 = jnp.zeros(3, bool)
-    return tracking.LimitFlags(false3, false3)
-
-
-def _no_wind(position):
-    z = jnp.zeros_like(position)
-    return WindSample(z, jnp.zeros((3, 3), position.dtype), z)
-
-
 def step(state: SimState, model: Model, components: Components, dt: float):
     """Advance one RK4 step of the closed loop.  Returns ``(state, Record)``."""
     t = state.step * dt
     y = (state.flight, state.work)
-
-    def field(y_, t_, stage, first):
-        # Stage 0 fixes the controls applied at the step start (rate-limited from the last
-        # step); later stages are rate-limited from those.
-        anchor = jax.tree_util.tree_map(lambda prev, now: jnp.where(stage == 0, prev, now), state.actuators, first[0])
-        elapsed = jnp.where(stage == 0, dt, t_ - t)
-        return _vector_field(model, components, state.command, y_, t_, anchor, elapsed)
-
-    template = (state.actuators, _no_flags(), _no_wind(state.flight.position))
-    (flight, work), (applied, flags, wind) = rk4_step(field, y, t, dt, template)
+    (flight, work), (applied, flags, wind) = advance(_loop(model, components), state.command, state.flight, state.work,
+                                                     state.actuators, t, dt)
     # Checked on the carried state (already in memory): a check of the new state would make
     # XLA's CPU fusion recompute the whole RK4 step inside every consumer of the flag.
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree_util.tree_leaves(y)]))
@@ -301,7 +255,7 @@ def guide(state: SimState, model: Model, components: Components, dt: float, sens
     t = state.step * dt
     wind = components.wind_model.sample(model.wind, state.flight.position, t)
     measurement = components.sensors.measure(jax.random.fold_in(sensor_key, state.step), state.flight, wind, model.sensors)
-    command, strategy_state, events = components.strategy.update(measurement, state.strategy_state, _context(model))
+    command, strategy_state, events = components.strategy.update(measurement, state.strategy_state, _context(model, components, state, t))
     events_count = jnp.stack([jnp.asarray(e) for e in events]).astype(jnp.int32)
     health = state.health._replace(guidance=state.health.guidance + events_count)
     return state._replace(command=command, health=health, strategy_state=strategy_state)
@@ -335,8 +289,8 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
     # This look-ahead update is not counted: its events and strategy state are discarded,
     # and the first interval's update (at the same time, with the same measurement) counts.
     first = guide(state, model, components, dt, sensor_key)
-    _, (actuators, _, _) = _vector_field(
-        model, components, first.command, (first.flight, first.work), 0.0, first.actuators, jnp.inf
+    _, (actuators, _, _) = vector_field(
+        _loop(model, components), first.command, (first.flight, first.work), 0.0, first.actuators, jnp.inf
     )
     state = first._replace(actuators=actuators, health=state.health, strategy_state=state.strategy_state)
 

@@ -13,6 +13,7 @@ from .base import (
     register,
 )
 from . import strategies  # noqa: E402,F401  (registers the strategies)
+from . import horizon  # noqa: E402,F401  (registers the planners)
 from .problem import DECISIONS, OneStepProblem  # noqa: E402
 from .projected_power import LevelWind, projected_power  # noqa: E402
 from .second_order import SecondOrder, derivatives  # noqa: E402

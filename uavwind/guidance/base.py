@@ -7,8 +7,9 @@ of the compiled flight) with two pure methods, as optax's ``(init, update)`` pai
     update(measurement, state, context) -> (Command, state, GuidanceEvents)
 
 ``update`` runs once per update interval with the ``sensors.Measurement`` (the measured
-flight state and wind sample), never the wind field or the true state; its state (a plan,
-a filter, a count) rides in the flight's scan carry.  A strategy's options are its fields;
+flight state and wind sample), never the true state; its state (a plan, a filter, a count)
+rides in the flight's scan carry.  The context also carries the closed loop in the true
+field, for the one strategy that is a bound and not a real-time strategy (``clairvoyant``).  A strategy's options are its fields;
 its ``OPTIONS`` say which ``[guidance]`` key sets which field (``configure``).  A stateless strategy is a plain function
 
     fn(measurement, context) -> (Command, GuidanceEvents)
@@ -58,11 +59,20 @@ class GuidanceContext(NamedTuple):
         aircraft: the aircraft model.
         params: guidance settings.
         reference: the Scenario-0 command (V_ref, initial heading, level).
+        time: the update's time (normalized; None outside a flight).
+        actuators: the controls applied at the update (``dynamics.Controls``), the actuator
+            state a planner's rollout starts from (None outside a flight).
+        loop: the flight's closed loop (``closed_loop.Loop``) in the *true* wind field, what a
+            planner rolls out.  A real-time strategy replaces its wind by a prediction from
+            the measurements (``horizon``); only the clairvoyant bound flies the true field.
     """
 
     aircraft: Aircraft
     params: GuidanceParams
     reference: Command
+    time: Any = None
+    actuators: Any = None
+    loop: Any = None
 
 
 class GuidanceEvents(NamedTuple):

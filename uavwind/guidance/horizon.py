@@ -1,0 +1,348 @@
+"""Receding-horizon guidance: a command plan improved by ``jax.grad`` through the closed loop.
+
+At each update ``horizon`` plans the commands over the next ``horizon_s`` seconds as
+``segments`` piecewise-constant pieces (V_c, Psi_c and, for ``horizon_3d``, gamma_c), flies
+the first and keeps the plan, shifted by one update, as the next update's starting point.
+A plan is scored by rolling out the closed loop the simulation flies (``closed_loop.advance``:
+the same dynamics, tracking laws and rate limits, with ``rollout_steps`` RK4 steps per
+segment, a coarser step than the flight's) from the measured state and the actuator state,
+in a *prediction* of the wind, on the energy-corrected power over the horizon
+
+    J = (int P dt - Delta(V^2/2) - Delta h) / T         (normalized; T = horizon)
+
+(the power had the aircraft ended the horizon at its initial airspeed and altitude, the
+issue's objective, so a plan cannot win by spending altitude or speed; for an unpowered
+aircraft it is minus the mean energy-height rate).  Not the paper's projected power: the
+paper's strategies look one update ahead along a projected path; this one flies the loop.
+
+Predictions (``[guidance] prediction``):
+
+* ``"taylor"``: the in-situ sample extended by its gradient and rate,
+  W(r, t) = W_0 + G_0 (r - r_0) + W_t0 (t - t_0): what the paper's projection assumes.
+* ``"track"``: a linear field fitted to the last ``track_samples`` samples met along the
+  aircraft's own path (kept in the strategy state): per component, the least-squares fit
+  of the values, with the measured gradient as a ridge prior,
+  min sum_k (W_k + W_t0 (t_0 - t_k) - a - B (r_k - r_0))^2 + l^2 |B - G_0|^2,
+  l = V_0 Delta t (the distance flown per update).  Where the field is linear over the
+  track, B = G_0; where it varies on scales shorter than the track (short waves,
+  turbulence), B follows the values' trend rather than the local gradient.
+
+``clairvoyant`` (and ``clairvoyant_3d``) is the same planner flown in the true field (the
+context's closed loop): not flyable, the bound on what planning over this horizon can gain.
+
+Optimizer: fixed counts, so it vmaps.  The start is the better of the shifted previous
+plan and the hold plan (every segment the current state); then ``iterations`` steps of
+projected steepest descent in box-scaled coordinates (the direction -g / max|g|, the
+largest component moving by the trial radius), three trial radii (2r, r, r/4) evaluated
+at once and the best kept if it lowers J; r grows or shrinks with the accepted trial
+(r/8 when none is accepted).
+
+Bounds: segment j (0-based) of a plan lies within (j + 1) tau / Delta t adjustment boxes
+of the measured state (tau the segment length: the commands reachable at dv_max, dpsi_max,
+dgamma_max per update), V_c within [V_min, V_max], |gamma_c| <= GAMMA_MAX; so the flown
+first segment obeys the paper's per-update bounds.  The altitude band (3-D) is a quadratic
+penalty on the rolled-out altitude outside it (``BAND_WEIGHT``), not a hard constraint.
+
+A plan whose rollout is non-finite everywhere (a non-finite prediction) holds the current
+state as the command, counted as a fallback; no update returns a non-finite command from
+a finite measurement.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..aircraft import v_min
+from ..closed_loop import Loop, Work, advance
+from ..settings import choice, integer, number
+from ..tracking import Command, wrap_angle
+from ..wind.base import WindSample, matvec
+from .base import GuidanceEvents, Strategy, register
+from .problem import DECISIONS, GAMMA
+
+PREDICTIONS = ("taylor", "track")
+TRIAL_RADII = (2.0, 1.0, 0.25)  # relative to the trust radius
+INITIAL_RADIUS = 0.5  # in box units (the first segment's box is [-1, 1])
+SHRINK = 0.125  # the radius after an iteration that lowered nothing
+GAMMA_MAX = math.radians(80.0)  # |gamma_c| bound: the bank law divides by cos(gamma)
+BAND_WEIGHT = 100.0  # altitude-band penalty per (normalized length)^2, mean over the rollout
+
+
+class Track(NamedTuple):
+    """The last K samples along the path (newest first): position (K, 3), wind (K, 3),
+    time (K,), and which slots hold a sample (K,)."""
+
+    position: Any
+    velocity: Any
+    time: Any
+    valid: Any
+
+
+class HorizonState(NamedTuple):
+    """The strategy state: the plan (segments, 3) of absolute commands (V_c, Psi_c, gamma_c)
+    from the last update, and the track (``"track"`` prediction; ``()`` otherwise)."""
+
+    plan: Any
+    track: Any = ()
+
+
+def taylor_wind(sample: WindSample, origin, time0):
+    """The field W_0 + G_0 (r - r_0) + W_t0 (t - t_0) of one sample taken at (r_0, t_0)."""
+
+    def wind(position, time):
+        return WindSample(sample.velocity + matvec(sample.gradient, position - origin) + sample.rate * (time - time0),
+                          sample.gradient, sample.rate)
+
+    return wind
+
+
+def fit_track(track: Track, sample: WindSample, origin, time0, length):
+    """The ``"track"`` prediction's linear field (module docstring): ``(a, B)`` with
+    W ~ a + B (r - r_0) + W_t0 (t - t_0)."""
+    d = track.position - origin  # (K, 3)
+    v = track.valid.astype(d.dtype)
+    values = track.velocity + sample.rate[None, :] * (time0 - track.time)[:, None]  # to t_0, first order
+    rows = jnp.concatenate([jnp.ones_like(d[:, :1]), d], axis=1)  # (K, 4)
+    ridge = length**2 * jnp.diag(jnp.asarray([0.0, 1.0, 1.0, 1.0], d.dtype))
+    normal = jnp.einsum("k,ki,kj->ij", v, rows, rows) + ridge
+    rhs = jnp.einsum("k,ki,kc->ic", v, rows, values) + ridge @ jnp.concatenate(
+        [jnp.zeros((1, 3), d.dtype), sample.gradient.T], axis=0)
+    x = jnp.linalg.solve(normal, rhs)  # (4, 3): column c = (a_c, dW_c/dx, dW_c/dy, dW_c/dh)
+    return x[0], x[1:].T
+
+
+def _push(track: Track, position, velocity, time) -> Track:
+    """The track with the newest sample in front (the oldest dropped)."""
+    push = lambda buf, new: jnp.concatenate([new[None], buf[:-1]], axis=0)
+    return Track(push(track.position, position), push(track.velocity, velocity), push(track.time, time),
+                 push(track.valid, jnp.asarray(True)))
+
+
+HORIZON_S = number("horizon/clairvoyant: planning horizon [s], at least segments x update_s", 0.0, lo_open=True,
+                   example="8.0", default=8.0)
+SEGMENTS = integer("horizon/clairvoyant: piecewise-constant command segments of a plan", 1, example="2", default=2)
+ITERATIONS = integer("horizon/clairvoyant: projected-gradient iterations per update (fixed, so it vmaps)", 0,
+                     example="6", default=6)
+PREDICTION = choice('horizon: the wind a plan is rolled out in, "taylor" (the in-situ sample extended by its gradient '
+                    'and rate) or "track" (a linear field fitted to the samples met along the path)',
+                    lambda: list(PREDICTIONS), example='"taylor"', default="taylor")
+ROLLOUT_DT_S = number("horizon/clairvoyant: the rollout's RK4 step [s] (at most; a whole number of steps per segment)",
+                      0.0, lo_open=True, example="0.5", default=0.5)
+TRACK_SAMPLES = integer('horizon, prediction = "track": samples (one per update, the newest included) the field is fitted to',
+                        1, example="4", default=4)
+
+
+@dataclass(frozen=True)
+class Horizon(Strategy):
+    """The receding-horizon planner (module docstring).
+
+    Attributes:
+        axes: decision coordinates (indices into ``DECISIONS``; with gamma, 3-D).
+        prediction: ``"taylor"``, ``"track"`` or ``"truth"`` (the clairvoyant bound).
+        segments: plan segments.
+        iterations: optimizer iterations per update.
+        segment_updates: segment length / update interval (horizon_s / (segments update_s)).
+        rollout_steps: RK4 steps per segment (ceil(segment length / rollout_dt_s)).
+        track_samples: samples of the ``"track"`` fit.
+    """
+
+    axes: tuple = (0, 1)
+    prediction: str = "taylor"
+    segments: int = 2
+    iterations: int = 6
+    segment_updates: float = 1.0
+    rollout_steps: int = 8
+    track_samples: int = 4
+    OPTIONS: ClassVar = {
+        "horizon_s": ("segment_updates", HORIZON_S),
+        "segments": ("segments", SEGMENTS),
+        "iterations": ("iterations", ITERATIONS),
+        "prediction": ("prediction", PREDICTION),
+        "rollout_dt_s": ("rollout_steps", ROLLOUT_DT_S),
+        "track_samples": ("track_samples", TRACK_SAMPLES),
+    }
+
+    @property
+    def commands_flight_path(self) -> bool:
+        return GAMMA in self.axes
+
+    def configure(self, table):
+        segment_s = table["horizon_s"] / table["segments"]
+        return dataclasses.replace(
+            self,
+            prediction=self.prediction if self.prediction == "truth" else table["prediction"],
+            segments=int(table["segments"]),
+            iterations=int(table["iterations"]),
+            segment_updates=float(segment_s / table["update_s"]),
+            rollout_steps=max(1, math.ceil(segment_s / table["rollout_dt_s"] - 1e-9)),
+            track_samples=int(table["track_samples"]),
+        )
+
+    def check(self, table):
+        segment_s = table["horizon_s"] / table["segments"]
+        out = []
+        if segment_s < table["update_s"] * (1.0 - 1e-9):
+            out.append(("horizon_s", table["horizon_s"], f"at least segments x update_s = {table['segments']} x "
+                        f"{table['update_s']:g} s (a segment is at least one update long: the first is what is flown)"))
+        if table["rollout_dt_s"] > segment_s * (1.0 + 1e-9):
+            out.append(("rollout_dt_s", table["rollout_dt_s"], f"at most the segment length horizon_s / segments = {segment_s:g} s"))
+        return out
+
+    # ------------------------------------------------------------------ plan coordinates
+
+    def _tracked(self):
+        return self.prediction == "track"
+
+    def init(self, context):
+        ref = context.reference
+        plan = jnp.stack([jnp.broadcast_to(c, (self.segments,)) for c in ref], axis=1)
+        if not self._tracked():
+            return HorizonState(plan)
+        dtype = plan.dtype
+        k = self.track_samples
+        return HorizonState(plan, Track(jnp.zeros((k, 3), dtype), jnp.zeros((k, 3), dtype), jnp.zeros(k, dtype),
+                                        jnp.zeros(k, bool)))
+
+    def _scale(self, params):
+        return jnp.stack([[params.dv_max, params.dpsi_max, params.dgamma_max][i] for i in self.axes])
+
+    def _box(self, state, context):
+        """(lo, hi), each (segments, n): the box of u (module docstring)."""
+        p, ac = context.params, context.aircraft
+        reach = jnp.asarray([(j + 1) * self.segment_updates for j in range(self.segments)], state.airspeed.dtype)[:, None]
+        full = jnp.stack([p.dv_max, p.dpsi_max, p.dgamma_max])[None, :] * reach
+        lower = jnp.stack([jnp.clip(v_min(ac) - state.airspeed, -full[:, 0], full[:, 0]), -full[:, 1],
+                           jnp.clip(-GAMMA_MAX - state.flight_path, -full[:, 2], full[:, 2])], axis=1)
+        upper = jnp.stack([jnp.clip(ac.v_max - state.airspeed, -full[:, 0], full[:, 0]), full[:, 1],
+                           jnp.clip(GAMMA_MAX - state.flight_path, -full[:, 2], full[:, 2])], axis=1)
+        scale = self._scale(p)
+        pick = lambda a: jnp.stack([a[:, i] for i in self.axes], axis=1) / scale
+        return pick(lower), pick(upper)
+
+    def _commands(self, u, state, context):
+        """The plan's absolute commands (segments, 3) of u (held coordinates at the state's,
+        gamma at the reference's in the level problem)."""
+        delta = u * self._scale(context.params)
+        col = lambda i: delta[:, self.axes.index(i)] if i in self.axes else jnp.zeros(self.segments, u.dtype)
+        v = state.airspeed + col(0)
+        psi = state.heading + col(1)
+        gamma = state.flight_path + col(GAMMA) if self.commands_flight_path else jnp.broadcast_to(
+            context.reference.flight_path, (self.segments,))
+        return jnp.stack([v, psi, gamma], axis=1)
+
+    def _warm(self, plan, state, context, lo, hi):
+        """u of the previous plan shifted by one update (module docstring), clipped to the box."""
+        shift = math.floor(1.0 / self.segment_updates + 1e-9)
+        shifted = plan[jnp.asarray([min(j + shift, self.segments - 1) for j in range(self.segments)])]
+        delta = jnp.stack([shifted[:, 0] - state.airspeed, wrap_angle(shifted[:, 1] - state.heading),
+                           shifted[:, 2] - state.flight_path], axis=1)
+        u = jnp.stack([delta[:, i] for i in self.axes], axis=1) / self._scale(context.params)
+        return jnp.clip(jnp.where(jnp.isfinite(u), u, 0.0), lo, hi)
+
+    # ------------------------------------------------------------------ rollout and objective
+
+    def _loop(self, measurement, state, context) -> Loop:
+        """The closed loop a plan is rolled out in: the context's, with the predicted wind."""
+        loop = context.loop
+        if self.prediction == "truth":
+            return loop
+        sample, r0, t0 = measurement.wind, measurement.state.position, context.time
+        if self.prediction == "taylor":
+            return loop._replace(wind=taylor_wind(sample, r0, t0))
+        length = measurement.state.airspeed * context.params.update_interval
+        a, b = fit_track(state.track, sample, r0, t0, length)
+        return loop._replace(wind=taylor_wind(WindSample(a, b, sample.rate), r0, t0))
+
+    def rollout(self, commands, flight, context, loop):
+        """Fly ``commands`` (segments, 3) from ``flight`` in ``loop``.  Returns
+        ``(J, final flight state, work)`` (module docstring)."""
+        dtype = flight.airspeed.dtype
+        tau = self.segment_updates * context.params.update_interval
+        dt = tau / self.rollout_steps
+        zero = jnp.zeros((), dtype)
+        lo, hi = context.params.altitude_band[0], context.params.altitude_band[1]
+
+        def segment(carry, c):
+            def one(carry, _):
+                f, w, act, t = carry
+                (f, w), (applied, _, _) = advance(loop, Command(c[0], c[1], c[2]), f, w, act, t, dt)
+                h = f.position[2]
+                excess = jnp.maximum(h - hi, 0.0) + jnp.maximum(lo - h, 0.0)
+                return (f, w, applied, t + dt), excess**2
+
+            return jax.lax.scan(one, carry, None, length=self.rollout_steps)
+
+        carry = (flight, Work(zero, zero, zero, zero, zero), context.actuators, jnp.asarray(context.time, dtype))
+        (final, work, _, _), excess = jax.lax.scan(segment, carry, commands)
+        duration = tau * self.segments
+        value = (work.power - 0.5 * (final.airspeed**2 - flight.airspeed**2)
+                 - (final.position[2] - flight.position[2])) / duration
+        if self.commands_flight_path:
+            value = value + BAND_WEIGHT * jnp.mean(excess)
+        return value, final, work
+
+    # ------------------------------------------------------------------ update
+
+    def update(self, measurement, state, context):
+        flight = measurement.state
+        dtype = flight.airspeed.dtype
+        if self._tracked():
+            state = state._replace(track=_push(state.track, flight.position, measurement.wind.velocity,
+                                               jnp.asarray(context.time, dtype)))
+        loop = self._loop(measurement, state, context)
+        lo, hi = self._box(flight, context)
+
+        def objective(u):
+            value = self.rollout(self._commands(u, flight, context), flight, context, loop)[0]
+            return jnp.where(jnp.isfinite(value), value, jnp.inf)
+
+        starts = jnp.stack([self._warm(state.plan, flight, context, lo, hi), jnp.zeros_like(lo)])
+        values = jax.vmap(objective)(starts)
+        first = jnp.argmin(values)  # the warm start only where strictly better than holding
+        u, value = starts[first], values[first]
+        eps = jnp.finfo(dtype).eps
+
+        def iterate(carry, _):
+            u, value, radius, trouble = carry
+            g = jax.grad(objective)(u)
+            finite = jnp.all(jnp.isfinite(g))
+            g = jnp.where(finite, g, 0.0)
+            gmax = jnp.max(jnp.abs(g))
+            direction = -g / jnp.where(gmax > 0, gmax, 1.0)
+            trials = jnp.stack([jnp.clip(u + (f * radius) * direction, lo, hi) for f in TRIAL_RADII])
+            vals = jax.vmap(objective)(trials)
+            k = jnp.argmin(vals)
+            # Accept only gains above round-off, so last-bit noise never decides the path.
+            better = vals[k] < value - 64.0 * eps * jnp.abs(value)
+            radius = jnp.where(better, jnp.asarray(TRIAL_RADII, dtype)[k] * radius, SHRINK * radius)
+            return (jnp.where(better, trials[k], u), jnp.where(better, vals[k], value), radius,
+                    trouble | ~finite), None
+
+        init = (u, value, jnp.asarray(INITIAL_RADIUS, dtype), jnp.asarray(False))
+        (u, value, _, trouble), _ = jax.lax.scan(iterate, init, None, length=self.iterations)
+        plan = self._commands(u, flight, context)
+        hold = self._commands(jnp.zeros_like(u), flight, context)
+        ok = jnp.isfinite(value) & jnp.all(jnp.isfinite(plan))
+        plan = jnp.where(ok, plan, hold)
+        command = Command(plan[0, 0], plan[0, 1], plan[0, 2])
+        events = GuidanceEvents(
+            not_positive_definite=jnp.asarray(False),
+            clipped=jnp.any((u[0] <= lo[0]) | (u[0] >= hi[0])) & ok,
+            fallback=~ok | trouble,
+            singular_projection=jnp.asarray(False),
+        )
+        return command, state._replace(plan=plan), events
+
+
+_LEVEL = tuple(DECISIONS.index(a) for a in ("airspeed", "heading"))
+_SPATIAL = tuple(range(len(DECISIONS)))
+register("horizon", Horizon(_LEVEL))
+register("horizon_3d", Horizon(_SPATIAL))
+register("clairvoyant", Horizon(_LEVEL, prediction="truth"))
+register("clairvoyant_3d", Horizon(_SPATIAL, prediction="truth"))
