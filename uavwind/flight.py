@@ -248,14 +248,20 @@ def step(state: SimState, model: Model, components: Components, dt: float):
     return state._replace(flight=flight, work=work, actuators=applied, health=health, step=state.step + 1), record
 
 
+def update_inputs(state: SimState, model: Model, components: Components, dt: float, sensor_key):
+    """What the strategy receives at an update from ``state``: ``(Measurement, GuidanceContext)``."""
+    t = state.step * dt
+    wind = components.wind_model.sample(model.wind, state.flight.position, t)
+    measurement = components.sensors.measure(jax.random.fold_in(sensor_key, state.step), state.flight, wind, model.sensors)
+    return measurement, _context(model, components, state, t)
+
+
 def guide(state: SimState, model: Model, components: Components, dt: float, sensor_key) -> SimState:
     """Recompute the command at the start of an update interval: the true wind sample is
     measured (``components.sensors``, key ``fold_in(sensor_key, step)``) and the strategy
     updates from the measurement and its state."""
-    t = state.step * dt
-    wind = components.wind_model.sample(model.wind, state.flight.position, t)
-    measurement = components.sensors.measure(jax.random.fold_in(sensor_key, state.step), state.flight, wind, model.sensors)
-    command, strategy_state, events = components.strategy.update(measurement, state.strategy_state, _context(model, components, state, t))
+    measurement, context = update_inputs(state, model, components, dt, sensor_key)
+    command, strategy_state, events = components.strategy.update(measurement, state.strategy_state, context)
     events_count = jnp.stack([jnp.asarray(e) for e in events]).astype(jnp.int32)
     health = state.health._replace(guidance=state.health.guidance + events_count)
     return state._replace(command=command, health=health, strategy_state=strategy_state)
@@ -264,6 +270,23 @@ def guide(state: SimState, model: Model, components: Components, dt: float, sens
 # The sensor key of a flight is fold_in(its wind key, SENSOR_STREAM): a function of (base
 # seed, seed index) alone, and a stream apart from the wind's draws.
 SENSOR_STREAM = 1
+
+
+def start(model: Model, key, components: Components, dt: float):
+    """The flight before its first update: ``(model with the realized wind, state, sensor key)``.
+
+    Actuators start at the unlimited law for the first command (no start-up transient).
+    This look-ahead update is not counted: its events and strategy state are discarded, and
+    the first interval's update (at the same time, with the same measurement) counts.
+    """
+    model = model._replace(wind=components.wind_model.realize(model.wind, key))
+    sensor_key = jax.random.fold_in(key, SENSOR_STREAM)
+    state = init(model, components.strategy)
+    first = guide(state, model, components, dt, sensor_key)
+    _, (actuators, _, _) = vector_field(
+        _loop(model, components), first.command, (first.flight, first.work), 0.0, first.actuators, jnp.inf
+    )
+    return model, first._replace(actuators=actuators, health=state.health, strategy_state=state.strategy_state), sensor_key
 
 
 def run(model: Model, key, components: Components, schedule: Schedule, record: bool = False):
@@ -281,18 +304,7 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
         ``Summary``, or ``(Summary, Record)`` when ``record``.
     """
     dt = schedule.dt
-    wind_model = components.wind_model
-    model = model._replace(wind=wind_model.realize(model.wind, key))
-    sensor_key = jax.random.fold_in(key, SENSOR_STREAM)
-    state = init(model, components.strategy)
-    # Actuators start at the unlimited law for the first command (no start-up transient).
-    # This look-ahead update is not counted: its events and strategy state are discarded,
-    # and the first interval's update (at the same time, with the same measurement) counts.
-    first = guide(state, model, components, dt, sensor_key)
-    _, (actuators, _, _) = vector_field(
-        _loop(model, components), first.command, (first.flight, first.work), 0.0, first.actuators, jnp.inf
-    )
-    state = first._replace(actuators=actuators, health=state.health, strategy_state=state.strategy_state)
+    model, state, sensor_key = start(model, key, components, dt)
 
     def interval(carry, _):
         carry = guide(carry, model, components, dt, sensor_key)

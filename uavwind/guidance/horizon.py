@@ -102,19 +102,18 @@ def taylor_wind(sample: WindSample, origin, time0):
     return wind
 
 
-def fit_track(track: Track, sample: WindSample, origin, time0, length):
-    """The ``"track"`` prediction's linear field (module docstring): ``(a, B)`` with
-    W ~ a + B (r - r_0) + W_t0 (t - t_0)."""
-    d = track.position - origin  # (K, 3)
-    v = track.valid.astype(d.dtype)
-    values = track.velocity + sample.rate[None, :] * (time0 - track.time)[:, None]  # to t_0, first order
-    rows = jnp.concatenate([jnp.ones_like(d[:, :1]), d], axis=1)  # (K, 4)
-    ridge = length**2 * jnp.diag(jnp.asarray([0.0, 1.0, 1.0, 1.0], d.dtype))
-    normal = jnp.einsum("k,ki,kj->ij", v, rows, rows) + ridge
-    rhs = jnp.einsum("k,ki,kc->ic", v, rows, values) + ridge @ jnp.concatenate(
-        [jnp.zeros((1, 3), d.dtype), sample.gradient.T], axis=0)
-    x = jnp.linalg.solve(normal, rhs)  # (4, 3): column c = (a_c, dW_c/dx, dW_c/dy, dW_c/dh)
-    return x[0], x[1:].T
+def track_trust(track: Track, sample: WindSample, origin, time0):
+    """The ``"track"`` prediction's trust kappa in [0, 1] (module docstring): the least-squares
+    factor of the in-situ linear model's change, G_0 (r_k - r_0) + W_t0 (t_k - t_0), that best
+    backcasts the earlier samples W_k - W_0 on the track; 0 without earlier samples."""
+    earlier = track.valid.at[0].set(False)  # slot 0 is this update's own sample
+    d = track.position - origin
+    model = matvec(sample.gradient[None], d) + sample.rate[None] * (track.time - time0)[:, None]  # (K, 3)
+    seen = track.velocity - sample.velocity[None]
+    w = earlier.astype(d.dtype)[:, None]
+    num = jnp.sum(w * model * seen)
+    den = jnp.sum(w * model * model)
+    return jnp.clip(jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0), 0.0, 1.0)
 
 
 def _push(track: Track, position, velocity, time) -> Track:
@@ -131,9 +130,13 @@ ITERATIONS = integer("horizon/clairvoyant: projected-gradient iterations per upd
                      example="6", default=6)
 PREDICTION = choice('horizon: the wind a plan is rolled out in, "taylor" (the in-situ sample extended by its gradient '
                     'and rate) or "track" (a linear field fitted to the samples met along the path)',
-                    lambda: list(PREDICTIONS), example='"taylor"', default="taylor")
+                    lambda: list(PREDICTIONS), example='"track"', default="track")
 ROLLOUT_DT_S = number("horizon/clairvoyant: the rollout's RK4 step [s] (at most; a whole number of steps per segment)",
                       0.0, lo_open=True, example="0.5", default=0.5)
+WEIGHTS = ("taper", "uniform")
+HORIZON_WEIGHT = choice('horizon/clairvoyant: the weight of the energy-corrected power over the horizon, "taper" (1 - t/T) or '
+                        '"uniform" (the plain mean, whose end-of-horizon wind work a plan can game)',
+                        lambda: list(WEIGHTS), example='"taper"', default="taper")
 TRACK_SAMPLES = integer('horizon, prediction = "track": samples (one per update, the newest included) the field is fitted to',
                         1, example="4", default=4)
 
@@ -153,12 +156,13 @@ class Horizon(Strategy):
     """
 
     axes: tuple = (0, 1)
-    prediction: str = "taylor"
+    prediction: str = "track"
     segments: int = 2
     iterations: int = 6
     segment_updates: float = 1.0
     rollout_steps: int = 8
     track_samples: int = 4
+    weight: str = "taper"
     OPTIONS: ClassVar = {
         "horizon_s": ("segment_updates", HORIZON_S),
         "segments": ("segments", SEGMENTS),
@@ -166,6 +170,7 @@ class Horizon(Strategy):
         "prediction": ("prediction", PREDICTION),
         "rollout_dt_s": ("rollout_steps", ROLLOUT_DT_S),
         "track_samples": ("track_samples", TRACK_SAMPLES),
+        "horizon_weight": ("weight", HORIZON_WEIGHT),
     }
 
     @property
@@ -182,6 +187,7 @@ class Horizon(Strategy):
             segment_updates=float(segment_s / table["update_s"]),
             rollout_steps=max(1, math.ceil(segment_s / table["rollout_dt_s"] - 1e-9)),
             track_samples=int(table["track_samples"]),
+            weight=table["horizon_weight"],
         )
 
     def check(self, table):
@@ -255,54 +261,85 @@ class Horizon(Strategy):
         sample, r0, t0 = measurement.wind, measurement.state.position, context.time
         if self.prediction == "taylor":
             return loop._replace(wind=taylor_wind(sample, r0, t0))
-        length = measurement.state.airspeed * context.params.update_interval
-        a, b = fit_track(state.track, sample, r0, t0, length)
-        return loop._replace(wind=taylor_wind(WindSample(a, b, sample.rate), r0, t0))
+        kappa = track_trust(state.track, sample, r0, t0)
+        return loop._replace(wind=taylor_wind(WindSample(sample.velocity, kappa * sample.gradient, kappa * sample.rate), r0, t0))
 
     def rollout(self, commands, flight, context, loop):
         """Fly ``commands`` (segments, 3) from ``flight`` in ``loop``.  Returns
-        ``(J, final flight state, work)`` (module docstring)."""
+        ``(J, final flight state, work)`` (module docstring).
+
+        The sums run in the scan's carry, in step order (a reduction over the steps could
+        be associated differently by different programs, and change last bits with the
+        batch size)."""
         dtype = flight.airspeed.dtype
         tau = self.segment_updates * context.params.update_interval
         dt = tau / self.rollout_steps
+        n = self.segments * self.rollout_steps
         zero = jnp.zeros((), dtype)
         lo, hi = context.params.altitude_band[0], context.params.altitude_band[1]
+        taper = self.weight == "taper"
 
         def segment(carry, c):
             def one(carry, _):
-                f, w, act, t = carry
-                (f, w), (applied, _, _) = advance(loop, Command(c[0], c[1], c[2]), f, w, act, t, dt)
-                h = f.position[2]
+                f, w, act, t, k, sums = carry
+                (f_new, w_new), (applied, _, _) = advance(loop, Command(c[0], c[1], c[2]), f, w, act, t, dt)
+                h = f_new.position[2]
                 excess = jnp.maximum(h - hi, 0.0) + jnp.maximum(lo - h, 0.0)
-                return (f, w, applied, t + dt), excess**2
+                weight = 1.0 - (k + 0.5) / n if taper else 1.0  # at the step's midpoint
+                sums = (sums[0] + weight * (w_new.power - w.power), sums[1] + 0.5 * f_new.airspeed**2, sums[2] + h,
+                        sums[3] + excess**2)
+                return (f_new, w_new, applied, t + dt, k + 1.0, sums), None
 
-            return jax.lax.scan(one, carry, None, length=self.rollout_steps)
+            return jax.lax.scan(one, carry, None, length=self.rollout_steps)[0], None
 
-        carry = (flight, Work(zero, zero, zero, zero, zero), context.actuators, jnp.asarray(context.time, dtype))
-        (final, work, _, _), excess = jax.lax.scan(segment, carry, commands)
-        duration = tau * self.segments
-        value = (work.power - 0.5 * (final.airspeed**2 - flight.airspeed**2)
-                 - (final.position[2] - flight.position[2])) / duration
+        carry = (flight, Work(zero, zero, zero, zero, zero), context.actuators, jnp.asarray(context.time, dtype), zero,
+                 (zero, zero, zero, zero))
+        (final, work, _, _, _, (power, ke_sum, h_sum, band_sum)), _ = jax.lax.scan(segment, carry, commands)
+        ke0, ke1 = 0.5 * flight.airspeed**2, 0.5 * final.airspeed**2
+        h0, h1 = flight.position[2], final.position[2]
+        if taper:
+            # int w (P - e') dt / int w with w = 1 - t/T: by parts, the energy terms become the
+            # horizon means of V^2/2 and h (trapezoid) less their initial values.
+            mean = lambda total, first, last: (total + 0.5 * first - 0.5 * last) / n
+            value = (power - (mean(ke_sum, ke0, ke1) - ke0) - (mean(h_sum, h0, h1) - h0)) / (0.5 * n * dt)
+        else:
+            value = (power - (ke1 - ke0) - (h1 - h0)) / (n * dt)
         if self.commands_flight_path:
-            value = value + BAND_WEIGHT * jnp.mean(excess)
+            value = value + BAND_WEIGHT * band_sum / n
         return value, final, work
 
     # ------------------------------------------------------------------ update
 
+    def planning_problem(self, measurement, state, context):
+        """``(objective, lo, hi, state)``: J(u) of a plan u (segments, n) in box-scaled
+        coordinates (inf where the rollout is non-finite), the box, and the state with this
+        update's sample on the track."""
+        flight = measurement.state
+        if self._tracked():
+            state = state._replace(track=_push(state.track, flight.position, measurement.wind.velocity,
+                                               jnp.asarray(context.time, flight.airspeed.dtype)))
+        loop = self._loop(measurement, state, context)
+        anchor = self._anchor(state, flight)
+        lo, hi = self._box(anchor, context)
+
+        def objective(u):
+            value = self.rollout(self._commands(u, anchor, context), flight, context, loop)[0]
+            return jnp.where(jnp.isfinite(value), value, jnp.inf)
+
+        return objective, lo, hi, state
+
+    @staticmethod
+    def _anchor(state, flight):
+        """The command flown since the last update (the plan's first segment): the box's centre."""
+        del flight
+        return Command(state.plan[0, 0], state.plan[0, 1], state.plan[0, 2])
+
     def update(self, measurement, state, context):
         flight = measurement.state
         dtype = flight.airspeed.dtype
-        if self._tracked():
-            state = state._replace(track=_push(state.track, flight.position, measurement.wind.velocity,
-                                               jnp.asarray(context.time, dtype)))
-        loop = self._loop(measurement, state, context)
-        lo, hi = self._box(flight, context)
-
-        def objective(u):
-            value = self.rollout(self._commands(u, flight, context), flight, context, loop)[0]
-            return jnp.where(jnp.isfinite(value), value, jnp.inf)
-
-        starts = jnp.stack([self._warm(state.plan, flight, context, lo, hi), jnp.zeros_like(lo)])
+        objective, lo, hi, state = self.planning_problem(measurement, state, context)
+        anchor = self._anchor(state, flight)
+        starts = jnp.stack([self._warm(state.plan, anchor, context, lo, hi), jnp.zeros_like(lo)])
         values = jax.vmap(objective)(starts)
         first = jnp.argmin(values)  # the warm start only where strictly better than holding
         u, value = starts[first], values[first]
@@ -326,8 +363,8 @@ class Horizon(Strategy):
 
         init = (u, value, jnp.asarray(INITIAL_RADIUS, dtype), jnp.asarray(False))
         (u, value, _, trouble), _ = jax.lax.scan(iterate, init, None, length=self.iterations)
-        plan = self._commands(u, flight, context)
-        hold = self._commands(jnp.zeros_like(u), flight, context)
+        plan = self._commands(u, anchor, context)
+        hold = self._commands(jnp.zeros_like(u), anchor, context)
         ok = jnp.isfinite(value) & jnp.all(jnp.isfinite(plan))
         plan = jnp.where(ok, plan, hold)
         command = Command(plan[0, 0], plan[0, 1], plan[0, 2])
