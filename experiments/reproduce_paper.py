@@ -342,7 +342,7 @@ def main(argv=None):
     return 0
 
 
-KEPT = ("## Realistic wind", "## 3-D")
+KEPT = ("## Realistic wind", "## 3-D", "## Planning")
 
 
 def kept_sections(report: Path) -> str:

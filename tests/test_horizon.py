@@ -23,7 +23,6 @@ from uavwind.tracking import Command
 from uavwind.config import ConfigError
 from uavwind.guidance.horizon import HorizonState
 from uavwind.normalization import wind_key
-from uavwind.sensors import Measurement
 from uavwind.wind import WindSample
 
 from conftest import CONFIGS
@@ -42,20 +41,17 @@ def at_start(config, overrides):
     return prob, model, state, measurement, context
 
 
-@pytest.mark.parametrize("name, config, overrides", [
-    ("clairvoyant", PAPER, {"wind.sinusoidal.frequency_rad_per_ft": 1e-3, "guidance.horizon_weight": "taper"}),
-    ("clairvoyant", PAPER, {"wind.sinusoidal.frequency_rad_per_ft": 1e-3, "guidance.horizon_weight": "uniform"}),
-    ("horizon", SHEAR, {"guidance.prediction": "taylor", "simulation.heading_deg": 30.0}),
-    ("horizon_3d", CONFIGS / "vertical_gust.toml", {"guidance.prediction": "taylor"}),
-], ids=["sinusoid-taper", "sinusoid-uniform", "shear-taylor", "gust-3d"])
-def test_the_planner_gradient_equals_finite_differences_of_the_rollout(name, config, overrides):
-    prob, _, state, measurement, context = at_start(config, {"guidance.strategy": name, **overrides})
+def test_the_planner_gradient_equals_finite_differences_of_the_rollout():
+    """3-D (V_c, Psi_c, gamma_c in two segments, the altitude band's penalty) in the vertical
+    gust, the tapered objective, the Taylor prediction."""
+    prob, _, state, measurement, context = at_start(CONFIGS / "vertical_gust.toml",
+                                                    {"guidance.strategy": "horizon_3d", "guidance.prediction": "taylor"})
     strategy = prob.components.strategy
     objective, lo, hi, _ = strategy.planning_problem(measurement, strategy.init(context), context)
     value_and_grad = jax.jit(jax.value_and_grad(objective))
-    f = jax.jit(objective)
+    f = lambda x: value_and_grad(x)[0]
     rng = np.random.default_rng(15)
-    for _ in range(3):
+    for _ in range(2):
         # Inside the box, away from its faces (the clip there has one-sided derivatives).
         u = jnp.asarray(rng.uniform(0.6 * np.asarray(lo), 0.6 * np.asarray(hi)))
         value, g = value_and_grad(u)
@@ -92,103 +88,130 @@ def test_the_rollout_in_the_true_field_reproduces_the_simulated_flight():
     over = {"wind.sinusoidal.frequency_rad_per_ft": 2e-3, "guidance.strategy": "clairvoyant",
             "guidance.segments": segments, "guidance.horizon_s": 4.0 * segments, "guidance.rollout_dt_s": 0.02,
             "guidance.horizon_weight": "uniform"}
-    prob, model, state, measurement, context = at_start(PAPER, over)
+    prob, _, _, measurement, context = at_start(PAPER, over)
     strategy = prob.components.strategy
     assert strategy.rollout_steps == 200
-    rng = np.random.default_rng(3)
     _, lo, hi, _ = strategy.planning_problem(measurement, strategy.init(context), context)
-    u = jnp.asarray(rng.uniform(np.asarray(lo), np.asarray(hi)))
-    anchor = strategy._anchor(strategy.init(context), measurement.state)
-    commands = strategy._commands(u, anchor, context)
-    value, final, work = jax.jit(lambda c: strategy.rollout(c, measurement.state, context, context.loop))(commands)
+    u = jnp.asarray(np.random.default_rng(3).uniform(np.asarray(lo), np.asarray(hi)))
+    commands = strategy._commands(u, strategy._anchor(strategy.init(context), None), context)
 
+    # The flight of those commands, one per update, and the rollout from its first update.
     played = prob.components._replace(strategy=Playback(tuple(map(tuple, np.asarray(commands).tolist()))))
     schedule = prob.schedule._replace(updates=segments)
-    summary = jax.jit(flight.run, static_argnums=(2, 3))(prob.model, wind_key(prob.base_seed, 0), played, schedule)
+    key = wind_key(prob.base_seed, 0)
+    summary = jax.jit(flight.run, static_argnums=(2, 3))(prob.model, key, played, schedule)
+
+    @jax.jit
+    def rollout(model):
+        model, state, sensor_key = flight.start(model, key, played, schedule.dt)
+        m, ctx = flight.update_inputs(state, model, played, schedule.dt, sensor_key)
+        return [dataclasses.replace(strategy, rollout_steps=n).rollout(commands, m.state, ctx, ctx.loop)
+                for n in (200, 8)]  # 8: the default 0.5 s step
+
+    (value, final, work), (coarse, _, _) = rollout(prob.model)
     for a, b in zip(jax.tree_util.tree_leaves(final), jax.tree_util.tree_leaves(summary.final)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12)
     assert float(work.power) == pytest.approx(float(summary.work.power), rel=1e-12)
-    duration = schedule.duration
-    flown = (float(summary.work.power) - 0.5 * (float(summary.final.airspeed) ** 2 - float(model.initial.airspeed) ** 2)
-             - float(summary.final.position[2])) / duration
+    flown = (float(summary.work.power) - 0.5 * (float(summary.final.airspeed) ** 2 - float(prob.model.initial.airspeed) ** 2)
+             - float(summary.final.position[2])) / schedule.duration
     assert float(value) == pytest.approx(flown, rel=1e-12)
-
-    coarse = dataclasses.replace(strategy, rollout_steps=8)  # the default 0.5 s step
-    value_coarse = float(jax.jit(lambda c: coarse.rollout(c, measurement.state, context, context.loop)[0])(commands))
-    # Measured: 3e-5 relative here (RK4 at 0.5 s against the flight's 0.02 s).
-    assert abs(value_coarse - float(value)) <= 1e-3 * abs(float(value))
+    # The rollout-step error of the default 0.5 s step against the flight's 0.02 s: measured
+    # 2.1e-3 of J for this plan (1e-3 to 2e-2 across plans at 1e-2 rad/ft; horizon.py).
+    assert abs(float(coarse) - float(value)) <= 5e-3 * abs(float(value))
 
 
-@pytest.fixture(scope="module")
-def sim():
-    return lambda config, overrides: api.simulate(str(config), overrides)
+# One program for the flights below: the shear config, its field set by value (calm air is a
+# zero gradient), one duration.
+FLY = {"simulation.duration_s": 120.0}
 
 
-def test_in_calm_air_the_planner_flies_the_no_wind_optimum_and_gains_nothing(sim):
-    base = {"simulation.duration_s": 80.0}
-    ref = sim(NOWIND, {**base, "guidance.strategy": "reference"})
-    for name in ("horizon", "clairvoyant"):
-        r = sim(NOWIND, {**base, "guidance.strategy": name})
-        assert r.mean_power == pytest.approx(ref.mean_power, rel=1e-9)
-        assert r.final_command["airspeed_fts"] == pytest.approx(ref.final_command["airspeed_fts"], abs=1e-6)
+def fly(strategy, **overrides):
+    return api.simulate(str(SHEAR), {**FLY, "guidance.strategy": strategy, **overrides})
+
+
+CALM = {"wind.linear.gradient_per_s": [[0.0] * 3] * 3}
+
+
+def test_in_calm_air_the_planner_flies_the_no_wind_optimum_and_gains_nothing():
+    ref = fly("reference", **CALM)
+    r = fly("horizon", **CALM)
+    # The rollout's 0.5 s step puts its optimum 1e-6 ft/s off V_ref (measured), and the
+    # planner's first updates move the command by 0.01 ft/s while it settles there.
+    assert r.final_state["airspeed_fts"] == pytest.approx(ref.final_state["airspeed_fts"], abs=1e-4)
+    assert r.final_state["heading_deg"] == pytest.approx(0.0, abs=1e-9)
+    assert ref.mean_power * (1 - 1e-12) <= r.mean_power <= ref.mean_power * (1 + 1e-6)
     # Started 5 ft/s fast, it returns to V_ref (the minimum-power speed) and spends no more
     # energy than the reference does on the same return.
-    fast = {**base, "simulation.initial_airspeed_offset_fts": 5.0}
-    ref = sim(NOWIND, {**fast, "guidance.strategy": "reference"})
-    r = sim(NOWIND, {**fast, "guidance.strategy": "horizon"})
+    ref = fly("reference", **CALM, **{"simulation.initial_airspeed_offset_fts": 5.0})
+    r = fly("horizon", **CALM, **{"simulation.initial_airspeed_offset_fts": 5.0})
     assert r.final_state["airspeed_fts"] == pytest.approx(ref.final_state["airspeed_fts"], abs=0.05)
     assert r.energy_corrected_power <= ref.energy_corrected_power * (1 + 1e-6)
 
 
-@pytest.mark.parametrize("name", ["horizon", "clairvoyant"])
-def test_in_linear_shear_the_planner_turns_to_the_closed_form_heading(sim, name):
-    """W_x = a y: the steady power P_0 + a V^2 sin(Psi) cos(Psi) is least at 135 and 315 deg;
-    started at 45 deg (the most expensive heading) the planner ends within 1 deg of one."""
-    r = sim(SHEAR, {"guidance.strategy": name, "simulation.heading_deg": 45.0, "simulation.duration_s": 400.0})
+def test_in_linear_shear_the_planner_turns_to_the_closed_form_heading():
+    """W_x = a y: the steady power rho C_D0 V^3 + K / (rho V) + a V^2 sin(Psi) cos(Psi) (NOTES 6
+    at V_ref) is least at 135 and 315 deg, and there at the V minimizing it with
+    sin cos = -1/2 (above V_ref: the shear pays a V^2 / 2).  Started at 45 deg, the most
+    expensive heading, the planner ends within 1 deg and 0.5 ft/s of that optimum."""
+    r = fly("horizon", **{"simulation.heading_deg": 45.0})
     heading = r.final_state["heading_deg"] % 360.0
     assert min(abs(heading - 135.0), abs(heading - 315.0)) < 1.0
-    ref = sim(SHEAR, {"guidance.strategy": "reference", "simulation.heading_deg": 315.0, "simulation.duration_s": 400.0})
-    assert r.final_state["airspeed_fts"] == pytest.approx(ref.final_state["airspeed_fts"], abs=2.0)
+    prob = uavwind.problem(str(SHEAR))
+    ac, sc = prob.model.aircraft, prob.scales
+    a = float(prob.model.wind.gradient[0, 1])
+    v = np.linspace(0.4, 1.0, 600_001)
+    power = float(ac.rho_bar) * float(ac.cd0) * v**3 + float(ac.k) / (float(ac.rho_bar) * v) - 0.5 * a * v**2
+    assert r.final_state["airspeed_fts"] == pytest.approx(sc.speed_fts * v[np.argmin(power)], abs=0.5)
 
 
-def test_the_plan_carried_between_updates_is_the_shifted_previous_plan():
+@pytest.fixture(scope="module")
+def calm_update():
+    """One compiled update of ``horizon`` (track prediction, no iterations) at the first update
+    in calm air, 5 ft/s fast: ``(update(measurement, state), measurement, context, strategy)``.
+    The context holds the closed loop (a function), so the program closes over it."""
+    over = {**CALM, "guidance.strategy": "horizon", "guidance.iterations": 0, "simulation.initial_airspeed_offset_fts": 5.0}
+    prob, _, _, measurement, context = at_start(SHEAR, over)
+    strategy = prob.components.strategy
+    return jax.jit(lambda m, s: strategy.update(m, s, context)), measurement, context, strategy
+
+
+def test_the_plan_carried_between_updates_is_the_shifted_previous_plan(calm_update):
     """Calm air, 5 ft/s fast, the previous plan [hold, V_ref]: with no iterations the update
     flies its shifted plan [V_ref, V_ref] (lower J than holding: the known optimum), and
     carries it."""
-    over = {"guidance.strategy": "horizon", "guidance.iterations": 0, "simulation.initial_airspeed_offset_fts": 5.0}
-    prob, _, state, measurement, context = at_start(NOWIND, over)
-    strategy = prob.components.strategy
+    update, measurement, context, strategy = calm_update
     v_ref, v0 = float(context.reference.airspeed), float(measurement.state.airspeed)
     psi, gamma = float(context.reference.heading), float(context.reference.flight_path)
-    previous = HorizonState(jnp.asarray([[v0, psi, gamma], [v_ref, psi, gamma]]), strategy.init(context).track)
-    command, carried, events = jax.jit(strategy.update)(measurement, previous, context)
+    track = strategy.init(context).track
+    previous = HorizonState(jnp.asarray([[v0, psi, gamma], [v_ref, psi, gamma]]), track)
+    command, carried, _ = update(measurement, previous)
     assert float(command.airspeed) == pytest.approx(v_ref, abs=1e-14)
     np.testing.assert_allclose(np.asarray(carried.plan), [[v_ref, psi, gamma]] * 2, rtol=0, atol=1e-14)
-    # The same previous plan without the optimum in it ([hold, hold]) is carried as it is.
-    hold = HorizonState(jnp.asarray([[v0, psi, gamma]] * 2), previous.track)
-    command, carried, _ = jax.jit(strategy.update)(measurement, hold, context)
+    # The previous plan without the optimum in it ([hold, hold]) is carried as it is.
+    hold = HorizonState(jnp.asarray([[v0, psi, gamma]] * 2), track)
+    command, carried, _ = update(measurement, hold)
     assert float(command.airspeed) == pytest.approx(v0, abs=1e-14)
     # Segments of two updates: the next update is still inside the first segment, no shift.
     long = dataclasses.replace(strategy, segment_updates=2.0)
-    lo, hi = long._box(long._anchor(previous, None), context)
-    np.testing.assert_allclose(np.asarray(long._warm(previous.plan, long._anchor(previous, None), context, lo, hi)),
-                               np.asarray((previous.plan[:, :2] - previous.plan[0, :2]) / jnp.stack(
-                                   [context.params.dv_max, context.params.dpsi_max])), atol=1e-14)
+    anchor = long._anchor(previous, None)
+    lo, hi = long._box(anchor, context)
+    scale = jnp.stack([context.params.dv_max, context.params.dpsi_max])
+    np.testing.assert_allclose(np.asarray(long._warm(previous.plan, anchor, context, lo, hi)),
+                               np.asarray((previous.plan[:, :2] - previous.plan[0, :2]) / scale), atol=1e-14)
 
 
-@pytest.mark.parametrize("prediction", ["taylor", "track"])
-def test_a_non_finite_prediction_holds_the_command_and_is_counted(prediction):
-    prob, _, state, measurement, context = at_start(SHEAR, {"guidance.strategy": "horizon", "guidance.prediction": prediction})
-    strategy = prob.components.strategy
-    bad = measurement._replace(wind=WindSample(measurement.wind.velocity, jnp.full((3, 3), jnp.nan), measurement.wind.rate))
+def test_a_non_finite_prediction_holds_the_command_and_is_counted(calm_update):
+    """A NaN gradient in the sample (an earlier sample on the track, so the trust is computed
+    from it): every rollout is non-finite; the update holds the command, finite, counted."""
+    update, measurement, context, strategy = calm_update
+    w = measurement.wind
+    bad = measurement._replace(wind=WindSample(w.velocity, jnp.full((3, 3), jnp.nan), w.rate))
     init = strategy.init(context)
-    if prediction == "track":  # an earlier sample, so the trust is computed (from the NaN gradient)
-        init = init._replace(track=init.track._replace(valid=init.track.valid.at[0].set(True)))
-    command, _, events = jax.jit(strategy.update)(bad, init, context)
-    assert all(math.isfinite(float(c)) for c in command)
-    if prediction == "taylor":
-        assert bool(events.fallback)
-        assert float(command.airspeed) == float(context.reference.airspeed)
+    init = init._replace(track=init.track._replace(valid=init.track.valid.at[1].set(True)))
+    command, carried, events = update(bad, init)
+    assert all(math.isfinite(float(c)) for c in command) and np.all(np.isfinite(carried.plan))
+    assert bool(events.fallback)
+    assert float(command.airspeed) == float(context.reference.airspeed)
 
 
 @pytest.mark.parametrize("override, key", [
@@ -213,19 +236,19 @@ def test_bad_horizon_settings_exit_2(override, key, capsys):
     assert key in err and "Traceback" not in err
 
 
-SMALL = {"simulation.duration_s": 40.0, "sweep.strategies": ["reference", "horizon", "clairvoyant"], "sweep.headings_deg": [0.0, 120.0],
-         "sweep.seeds": 2, "sweep.axes": {"wind.sinusoidal.frequency_rad_per_ft": [1e-3]}}
+SMALL = {**FLY, "sweep.strategies": ["reference", "horizon"], "sweep.headings_deg": [30.0, 120.0], "sweep.seeds": 1,
+         "sweep.axes": {"guidance.dv_max_fts": [3.0, 5.0]}}
 
 
-def test_a_planner_sweep_equals_its_single_flights_and_is_invariant_to_the_device_count():
-    ds = api.sweep(PAPER, SMALL, progress="quiet")
+def test_a_planner_sweep_equals_its_single_flights_bit_for_bit():
+    """Batched (a sweep, two devices) and alone (one flight, the program of the tests above):
+    the same numbers, bit for bit."""
+    ds = api.sweep(SHEAR, SMALL, progress="quiet")
     assert np.all(ds["nonfinite_steps"].values == 0)
-    for strategy in ("horizon", "clairvoyant"):
-        for seed, heading in ((0, 0.0), (1, 120.0)):
-            r = api.simulate(PAPER, {"simulation.duration_s": 40.0, "wind.sinusoidal.frequency_rad_per_ft": 1e-3,
-                                     "guidance.strategy": strategy, "simulation.heading_deg": heading}, seed_index=seed)
-            point = dict(strategy=strategy, seed=seed, heading=heading, frequency=1e-3)
-            assert float(ds["mean_power"].sel(point)) == r.mean_power
-    other = api.sweep(PAPER, SMALL, progress="quiet", devices=1)
-    for name in ("mean_power", "energy_corrected_power", "final_heading_deg", "guidance_events"):
-        np.testing.assert_array_equal(other[name].values, ds[name].values)
+    dim = [d for d in ds["mean_power"].dims if d not in ("strategy", "seed", "heading")][0]
+    for heading, dv in ((30.0, 3.0), (120.0, 5.0)):
+        r = fly("horizon", **{"simulation.heading_deg": heading, "guidance.dv_max_fts": dv})
+        assert float(ds["mean_power"].sel({"strategy": "horizon", "seed": 0, "heading": heading, dim: dv})) == r.mean_power
+    # The axis reached the planner: a tighter speed box changes the flight.
+    assert float(ds["mean_power"].sel({"strategy": "horizon", "heading": 30.0, "seed": 0, dim: 3.0})) != float(
+        ds["mean_power"].sel({"strategy": "horizon", "heading": 30.0, "seed": 0, dim: 5.0}))

@@ -42,12 +42,13 @@ def _bench_result(quick: bool) -> dict:
          "throughput_f64": 2.0e6, "throughput_f64_one_device": 1.0e6, "throughput_f32": 1.5e6, "throughput_autodiff": 1.8e6,
          "throughput_numpy": 4.0e5, "guidance_calls_per_s_closed_form": 3.0e6, "guidance_calls_per_s_autodiff": 1.0e6,
          "compile_s_cold": 18.0, "compile_s_warm": 4.0, "peak_rss_mb": 1500.0, "numpy_max_rel_diff_mean_power": 2e-15,
-         "throughput_turbulence": 9.0e4,
+         "throughput_turbulence": 9.0e4, "throughput_sweep_exact": 1.5e6, "throughput_sweep_horizon": 6.0e5,
+         "planner_calls_per_s": {"exact": 2.0e5, "horizon": 4.0e3},
          "wind_queries_per_s": {"turbulence_64": 6.0e5, "turbulence_256": 1.6e5, "turbulence_1024": 4.0e4, "sinusoidal": 2.0e7}}
     if not quick:
         r.update(end_to_end_s=50.0, end_to_end_trajectory_steps=1.0e8, throughput_end_to_end=2.0e6)
     r["ratios_to_production"] = {"numpy": 0.2, "float32": 0.75, "autodiff_guidance": 0.9, "one_device": 0.5,
-                                 "turbulence": 0.045, "guidance_closed_form_over_autodiff": 3.0}
+                                 "turbulence": 0.045, "guidance_closed_form_over_autodiff": 3.0, "sweep_horizon_over_exact": 2.5}
     return r
 
 
@@ -78,3 +79,7 @@ def test_bench_table_fills_every_cell_and_shows_the_targets_as_one_table(quick, 
     text = bench.table(r)
     assert "turbulence, 256 modes" in text and "1.6e5 queries/s, 24.4 ns per mode" in text
     assert "turbulence, 1024 modes" in text and "256-mode turbulence" in text
+    # The planner's cost: its guidance call and its sweep against exact's, with issue #15's target.
+    assert "guidance call of horizon" in text and f"{bench._sci(4.0e3)} calls/s" in text
+    planner = next(row for row in rows if "horizon" in row)
+    assert "2.5" in planner and "<= 5" in planner and planner.rstrip().endswith("met")

@@ -159,6 +159,39 @@ def _guidance_calls(n=10_000, seconds=2.0):
     return {name: n / float(np.median(t)) for name, t in times.items()}
 
 
+def _planner_calls(n=256, seconds=2.0) -> dict:
+    """Guidance calls per second of ``exact`` and ``horizon`` (its default settings), batch of
+    n flights at their first update in quick.toml's sinusoid (headings spread over the
+    circle), called in turn for ``seconds``, each rate from its median call time."""
+    from . import flight
+    from .api import problem
+    from .normalization import wind_key
+
+    heads = jnp.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    calls = {}
+    for name in ("exact", "horizon"):
+        prob = problem(config_mod.CONFIG_DIR / "quick.toml", {"guidance.strategy": name})
+        comps, dt = prob.components, prob.schedule.dt
+        model = prob.model._replace(wind=comps.wind_model.realize(prob.model.wind, wind_key(prob.base_seed, 0)))
+
+        def update(heading, model=model, comps=comps, dt=dt):
+            m = model._replace(initial=model.initial._replace(heading=heading))
+            state = flight.init(m, comps.strategy)
+            measurement, context = flight.update_inputs(state, m, comps, dt, jax.random.key(0))
+            return comps.strategy.update(measurement, state.strategy_state, context)[0]
+
+        calls[name] = jax.jit(jax.vmap(update))
+        jax.block_until_ready(calls[name](heads))  # compile
+    times = {name: [] for name in calls}
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        for name, f in calls.items():
+            start = time.perf_counter()
+            jax.block_until_ready(f(heads))
+            times[name].append(time.perf_counter() - start)
+    return {name: n / float(np.median(t)) for name, t in times.items()}
+
+
 WIND_QUERY_MODES = (64, 256, 1024)
 
 
@@ -259,6 +292,15 @@ def bench(quick: bool = False) -> dict:
     _say("wind queries measured")
     tturb, _ = _timed_chunk(_turbulence_workload(quick, **window), label="production float64, 256-mode turbulence")
     out["throughput_turbulence"] = _steps(_turbulence_workload(quick, **window)) / tturb
+    # Planning: the same sweep with exact and with horizon (each beside the reference a sweep
+    # always flies), and the cost of one guidance call of each.
+    planning = {}
+    for name in ("exact", "horizon"):
+        pw = _workload(quick, **window, **{"sweep.strategies": ["reference", name]})
+        planning[name], _ = _timed_chunk(pw, label=f"sweep of reference + {name}")
+        out[f"throughput_sweep_{name}"] = _steps(pw) / planning[name]
+    out["planner_calls_per_s"] = _planner_calls()
+    _say("planner calls measured")
     calls = _guidance_calls()
     out["guidance_calls_per_s_closed_form"] = calls["closed_form"]
     out["guidance_calls_per_s_autodiff"] = calls["autodiff"]
@@ -283,6 +325,7 @@ def bench(quick: bool = False) -> dict:
         "one_device": out["throughput_f64_one_device"] / prod,
         "turbulence": out["throughput_turbulence"] / prod,
         "guidance_closed_form_over_autodiff": calls["closed_form"] / calls["autodiff"],
+        "sweep_horizon_over_exact": planning["horizon"] / planning["exact"],
     }
     out["targets"] = targets(out)
     return out
@@ -294,7 +337,7 @@ def _paper_trajectory_steps() -> int:
 
 
 def targets(r: dict) -> dict:
-    """Issue #5's targets against this run: ``{name: {target, measured, met, factor}}``.
+    """Issue #5's (and #15's planner cost) targets against this run: ``{name: {target, measured, met, factor}}``.
 
     ``factor`` is how far the measurement is from the target (>= 1 when missed).  The
     paper.toml time is estimated from this run's throughput (end to end when measured).
@@ -308,6 +351,7 @@ def targets(r: dict) -> dict:
         "paper_toml_minutes_estimated": (10.0, paper_s / 60.0, "lower"),
         "peak_rss_gib": (2.0, r["peak_rss_mb"] / 1024.0, "lower"),
         "compile_s_warm": (5.0, r["compile_s_warm"], "lower"),
+        "sweep_horizon_over_exact": (5.0, ratios["sweep_horizon_over_exact"], "lower"),
     }
     out = {}
     for name, (target, measured, better) in rows.items():
@@ -340,6 +384,7 @@ _TARGET_TEXT = {
     "paper_toml_minutes_estimated": ("configs/paper.toml, estimated (min)", "<="),
     "peak_rss_gib": ("peak resident memory (GiB)", "<="),
     "compile_s_warm": ("compile from a warm cache (s)", "<="),
+    "sweep_horizon_over_exact": ("sweep time with horizon over with exact (issue #15)", "<="),
 }
 
 
@@ -356,6 +401,9 @@ def table(r: dict) -> str:
         (f"NumPy baseline (batch {r['workload']['trajectories']})", _sci(r["throughput_numpy"]), f"{ratio['numpy']:.3f}"),
         ("production path, float64, 256-mode turbulence (no frequency axis)", _sci(r["throughput_turbulence"]),
          f"{ratio['turbulence']:.3f}"),
+        ("sweep of reference + exact", _sci(r["throughput_sweep_exact"]), f"{r['throughput_sweep_exact'] / r['throughput_f64']:.3f}"),
+        ("sweep of reference + horizon", _sci(r["throughput_sweep_horizon"]),
+         f"{r['throughput_sweep_horizon'] / r['throughput_f64']:.3f}"),
     ]
     if "end_to_end_s" in r:
         paths.append(("production path, 1200 s flights end to end, compile included", _sci(r["throughput_end_to_end"]),
@@ -363,6 +411,9 @@ def table(r: dict) -> str:
     other = [
         ("guidance call, closed form", f"{_sci(r['guidance_calls_per_s_closed_form'])} calls/s"),
         ("guidance call, jax.grad + jax.hessian", f"{_sci(r['guidance_calls_per_s_autodiff'])} calls/s"),
+        ("guidance call of exact (one update, batch 256)", f"{_sci(r['planner_calls_per_s']['exact'])} calls/s"),
+        ("guidance call of horizon (one update, batch 256)", f"{_sci(r['planner_calls_per_s']['horizon'])} calls/s"),
+        ("sweep time, reference + horizon over reference + exact", f"{ratio['sweep_horizon_over_exact']:.2f}x"),
         ("compile, empty cache", f"{r['compile_s_cold']:.1f} s"),
         ("compile, warm cache", f"{r['compile_s_warm']:.1f} s"),
         ("peak resident memory", f"{r['peak_rss_mb']:.0f} MB"),
@@ -389,5 +440,5 @@ def table(r: dict) -> str:
     parts = [head, _grid(("path", per_s, "ratio to production float64"), paths),
              _grid(("measurement", "value"), other)]
     if goals:
-        parts.append(_grid(("target (issue #5)", "measured", "goal", "verdict"), goals))
+        parts.append(_grid(("target (issue #5 unless stated)", "measured", "goal", "verdict"), goals))
     return "\n\n".join(parts)

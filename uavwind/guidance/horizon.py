@@ -6,46 +6,62 @@ the first and keeps the plan, shifted by one update, as the next update's starti
 A plan is scored by rolling out the closed loop the simulation flies (``closed_loop.advance``:
 the same dynamics, tracking laws and rate limits, with ``rollout_steps`` RK4 steps per
 segment, a coarser step than the flight's) from the measured state and the actuator state,
-in a *prediction* of the wind, on the energy-corrected power over the horizon
-
-    J = (int P dt - Delta(V^2/2) - Delta h) / T         (normalized; T = horizon)
-
-(the power had the aircraft ended the horizon at its initial airspeed and altitude, the
-issue's objective, so a plan cannot win by spending altitude or speed; for an unpowered
-aircraft it is minus the mean energy-height rate).  Not the paper's projected power: the
+in a *prediction* of the wind, on the energy-corrected power e_c = P - d/dt(V^2/2 + h)
+(the issue's objective: a plan cannot win by spending altitude or speed; for an unpowered
+aircraft it is minus the energy-height rate).  Not the paper's projected power: the
 paper's strategies look one update ahead along a projected path; this one flies the loop.
+
+Objective (``[guidance] horizon_weight``), normalized, T the horizon:
+
+* ``"uniform"``: J = (int P dt - Delta(V^2/2) - Delta h) / T, the plain mean of e_c.
+* ``"taper"`` (default): J = int w e_c dt / int w dt with w = 1 - t/T; by parts
+  J = (int w P dt - (<V^2/2> - V_0^2/2) - (<h> - h_0)) / (T/2), <.> the horizon mean.
+  Why: in a gust field the uniform mean rewards a plan for where its horizon *ends*: the
+  wind work V (W_along(T) - W_along(0)) telescopes over a flight but not over one horizon,
+  and a plan picks its end phase (by its speed or heading) to collect it.  Measured with the
+  clairvoyant on the paper's family (12 headings, seed 0, 1200 s): uniform +7.5 / +10.8 /
+  -5.5 % energy-corrected at 1e-3 / 1e-2 / 5e-2 rad/ft, taper +4.9 / +15.4 / +0.9 %.  The
+  taper weights the wind work by the mean over the horizon instead of its end, and in
+  steady flight (and in the linear shear) both give the same J.
 
 Predictions (``[guidance] prediction``):
 
 * ``"taylor"``: the in-situ sample extended by its gradient and rate,
   W(r, t) = W_0 + G_0 (r - r_0) + W_t0 (t - t_0): what the paper's projection assumes.
-* ``"track"``: a linear field fitted to the last ``track_samples`` samples met along the
-  aircraft's own path (kept in the strategy state): per component, the least-squares fit
-  of the values, with the measured gradient as a ridge prior,
-  min sum_k (W_k + W_t0 (t_0 - t_k) - a - B (r_k - r_0))^2 + l^2 |B - G_0|^2,
-  l = V_0 Delta t (the distance flown per update).  Where the field is linear over the
-  track, B = G_0; where it varies on scales shorter than the track (short waves,
-  turbulence), B follows the values' trend rather than the local gradient.
+* ``"track"`` (default): the same field with its change scaled by a trust kappa in [0, 1]
+  fitted to the last ``track_samples`` samples met along the aircraft's own path (kept in
+  the strategy state): the least-squares factor by which G_0 (r_k - r_0) + W_t0 (t_k - t_0)
+  backcasts W_k - W_0 (``track_trust``).  Where the field is linear over the track (a shear,
+  long waves) kappa = 1 and it is ``"taylor"``; where the field varies on scales shorter
+  than the track (short waves, turbulence) the backcast fails, kappa -> 0 and the planner
+  sees a uniform wind, so holds its command.  Measured (as above): taylor -30 % at 5e-2
+  rad/ft (plans exploiting an extrapolated gradient that is not there), track +0.0 %.
 
 ``clairvoyant`` (and ``clairvoyant_3d``) is the same planner flown in the true field (the
 context's closed loop): not flyable, the bound on what planning over this horizon can gain.
 
 Optimizer: fixed counts, so it vmaps.  The start is the better of the shifted previous
-plan and the hold plan (every segment the current state); then ``iterations`` steps of
-projected steepest descent in box-scaled coordinates (the direction -g / max|g|, the
-largest component moving by the trial radius), three trial radii (2r, r, r/4) evaluated
-at once and the best kept if it lowers J; r grows or shrinks with the accepted trial
-(r/8 when none is accepted).
+plan and the hold plan; then ``iterations`` steps of projected steepest descent in
+box-scaled coordinates (the direction -g / max|g|, the largest component moving by the
+trial radius), three trial radii (2r, r, r/4) evaluated at once and the best kept if it
+lowers J; r grows or shrinks with the accepted trial (r/8 when none is accepted).
 
 Bounds: segment j (0-based) of a plan lies within (j + 1) tau / Delta t adjustment boxes
-of the measured state (tau the segment length: the commands reachable at dv_max, dpsi_max,
-dgamma_max per update), V_c within [V_min, V_max], |gamma_c| <= GAMMA_MAX; so the flown
-first segment obeys the paper's per-update bounds.  The altitude band (3-D) is a quadratic
-penalty on the rolled-out altitude outside it (``BAND_WEIGHT``), not a hard constraint.
+(dv_max, dpsi_max, dgamma_max; tau the segment length) of the *command in effect* (the last
+plan's first segment; at the first update the reference command), with V_c in [V_min,
+V_max] and |gamma_c| <= GAMMA_MAX; so the flown command changes by at most the paper's
+per-update bounds, and the hold plan (u = 0) keeps flying the command.  Not the paper's
+anchor (its step is taken from the measured V_0, Psi_0): in gusts the measured airspeed is
+biased above the command (the power is bounded below by 0, so a gust's surplus cannot be
+braked away), and a box around it ratchets the command up; measured with the clairvoyant
+at 5e-2 rad/ft, anchored on the measured state: final airspeed 111 to 129 ft/s (V_max
+134.5) and -35 to -46 %; on the command: 85 ft/s and +0.9 %.  The altitude band (3-D) is
+a quadratic penalty on the rolled-out altitude outside it (``BAND_WEIGHT``), not a hard
+constraint.
 
-A plan whose rollout is non-finite everywhere (a non-finite prediction) holds the current
-state as the command, counted as a fallback; no update returns a non-finite command from
-a finite measurement.
+A plan whose rollout is non-finite everywhere (a non-finite prediction) holds the command
+in effect, counted as a fallback; no update returns a non-finite command from a finite
+measurement.
 """
 
 from __future__ import annotations
@@ -129,7 +145,7 @@ SEGMENTS = integer("horizon/clairvoyant: piecewise-constant command segments of 
 ITERATIONS = integer("horizon/clairvoyant: projected-gradient iterations per update (fixed, so it vmaps)", 0,
                      example="6", default=6)
 PREDICTION = choice('horizon: the wind a plan is rolled out in, "taylor" (the in-situ sample extended by its gradient '
-                    'and rate) or "track" (a linear field fitted to the samples met along the path)',
+                    'and rate) or "track" (that extension scaled by how well it backcasts the samples met along the path)',
                     lambda: list(PREDICTIONS), example='"track"', default="track")
 ROLLOUT_DT_S = number("horizon/clairvoyant: the rollout's RK4 step [s] (at most; a whole number of steps per segment)",
                       0.0, lo_open=True, example="0.5", default=0.5)
@@ -137,7 +153,7 @@ WEIGHTS = ("taper", "uniform")
 HORIZON_WEIGHT = choice('horizon/clairvoyant: the weight of the energy-corrected power over the horizon, "taper" (1 - t/T) or '
                         '"uniform" (the plain mean, whose end-of-horizon wind work a plan can game)',
                         lambda: list(WEIGHTS), example='"taper"', default="taper")
-TRACK_SAMPLES = integer('horizon, prediction = "track": samples (one per update, the newest included) the field is fitted to',
+TRACK_SAMPLES = integer('horizon, prediction = "track": samples kept (one per update, the newest included) for the backcast',
                         1, example="4", default=4)
 
 
