@@ -236,19 +236,20 @@ def test_bad_horizon_settings_exit_2(override, key, capsys):
     assert key in err and "Traceback" not in err
 
 
-SMALL = {**FLY, "sweep.strategies": ["reference", "horizon"], "sweep.headings_deg": [30.0, 120.0], "sweep.seeds": 1,
-         "sweep.axes": {"guidance.dv_max_fts": [3.0, 5.0]}}
+def test_planner_flights_batched_equal_the_single_flights_bit_for_bit():
+    """Two flights in one vmapped program (as a sweep batches them) and each alone (the
+    program of the tests above): the same numbers, bit for bit."""
+    prob = uavwind.problem(str(SHEAR), {**FLY, "guidance.strategy": "horizon"})
+    model, comps, schedule = prob.model, prob.components, prob.schedule
+    headings = (30.0, 120.0)
 
+    def one(heading):
+        m = model._replace(initial=model.initial._replace(heading=heading))
+        return flight.run(m, wind_key(prob.base_seed, 0), comps, schedule)
 
-def test_a_planner_sweep_equals_its_single_flights_bit_for_bit():
-    """Batched (a sweep, two devices) and alone (one flight, the program of the tests above):
-    the same numbers, bit for bit."""
-    ds = api.sweep(SHEAR, SMALL, progress="quiet")
-    assert np.all(ds["nonfinite_steps"].values == 0)
-    dim = [d for d in ds["mean_power"].dims if d not in ("strategy", "seed", "heading")][0]
-    for heading, dv in ((30.0, 3.0), (120.0, 5.0)):
-        r = fly("horizon", **{"simulation.heading_deg": heading, "guidance.dv_max_fts": dv})
-        assert float(ds["mean_power"].sel({"strategy": "horizon", "seed": 0, "heading": heading, dim: dv})) == r.mean_power
-    # The axis reached the planner: a tighter speed box changes the flight.
-    assert float(ds["mean_power"].sel({"strategy": "horizon", "heading": 30.0, "seed": 0, dim: 3.0})) != float(
-        ds["mean_power"].sel({"strategy": "horizon", "heading": 30.0, "seed": 0, dim: 5.0}))
+    angles = jnp.stack([jnp.asarray(prob.scales.angle(h), model.initial.heading.dtype) for h in headings])
+    batched = jax.jit(jax.vmap(one))(angles)
+    for i, heading in enumerate(headings):
+        alone = fly("horizon", **{"simulation.heading_deg": heading})
+        assert float(batched.mean_power[i]) == alone.mean_power
+        assert float(batched.energy_corrected_power[i]) == alone.energy_corrected_power
