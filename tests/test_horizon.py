@@ -116,7 +116,7 @@ def test_the_rollout_in_the_true_field_reproduces_the_simulated_flight():
              - float(summary.final.position[2])) / schedule.duration
     assert float(value) == pytest.approx(flown, rel=1e-12)
     # The rollout-step error of the default 0.5 s step against the flight's 0.02 s: measured
-    # 2.1e-3 of J for this plan (1e-3 to 2e-2 across plans at 1e-2 rad/ft; horizon.py).
+    # 2.1e-3 of J for this plan (1e-4 to 2e-2 across plans at 1e-2 rad/ft; horizon.py).
     assert abs(float(coarse) - float(value)) <= 5e-3 * abs(float(value))
 
 

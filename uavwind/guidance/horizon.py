@@ -40,6 +40,12 @@ Predictions (``[guidance] prediction``):
 ``clairvoyant`` (and ``clairvoyant_3d``) is the same planner flown in the true field (the
 context's closed loop): not flyable, the bound on what planning over this horizon can gain.
 
+Rollout step: with the flight's step (and one segment per update) a rollout in the true
+field is the simulated flight of its plan to 1e-12 (tested).  At the default 0.5 s its J
+differs from the 0.02 s one by 1e-4 to 2e-2 relative across random plans at 1e-2 rad/ft
+and 2e-3 at 2e-3 rad/ft (measured): small beside the differences between plans the
+optimizer ranks, at a twenty-fifth of the cost.
+
 Optimizer: fixed counts, so it vmaps.  The start is the better of the shifted previous
 plan and the hold plan; then ``iterations`` steps of projected steepest descent in
 box-scaled coordinates (the direction -g / max|g|, the largest component moving by the
