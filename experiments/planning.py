@@ -108,6 +108,14 @@ def paper_lines(paper, clair, one_step) -> tuple[list[str], dict]:
             band_lines.append(f"{name}: {pct(hm)} of {pct(cm)} ({hm / cm:.2f}) over {len(inside)} frequencies")
         else:
             band_lines.append(f"{name}: the clairvoyant gains at no frequency")
+    lines += ["Energy-corrected benefit averaged over the frequencies of each band (means of the per-frequency means):", "",
+              "| band | exact | horizon | horizon (subset) | clairvoyant (subset) |", "| --- | --- | --- | --- | --- |"]
+    for name, lo, hi in BANDS:
+        inside = [f for f in freqs if lo <= f < hi]
+        avg = lambda table, s: pct(np.mean([float(table["energy_corrected_power"]["mean"].sel(strategy=s, frequency=f))
+                                            for f in inside]))
+        lines.append(f"| {name} | {avg(ost, 'exact')} | {avg(st, 'horizon')} | {avg(sub, 'horizon')} | {avg(cst, 'clairvoyant')} |")
+    lines.append("")
     alt = paper["final_altitude_ft"].sel(strategy="horizon").mean(("seed", "heading"))
     outside = metrics.outside_envelope(paper).sel(strategy="horizon")
     lines += ["* Target, never significantly below zero (energy-corrected): "
@@ -117,9 +125,11 @@ def paper_lines(paper, clair, one_step) -> tuple[list[str], dict]:
               f"* Target, at least +5 % at its best frequency: best {pct(float(e['mean'].sel(frequency=best)))} at "
               f"{best:.3g} rad/ft, " + ("met." if float(e["mean"].sel(frequency=best)) >= 0.05 else
                                        f"MISSED by {100 * (0.05 - float(e['mean'].sel(frequency=best))):.2f} points."),
-              f"* Target, at least half the clairvoyant's benefit where it gains: the clairvoyant gains significantly at "
-              f"{len(gains)} of {len(freqs)} frequencies; horizon captures half or more at {len(half)} of them "
-              + ("(met)." if len(half) == len(gains) else "(MISSED at the others).") + " Per band: " + "; ".join(band_lines) + ".",
+              ("* Target, at least half the clairvoyant's benefit where it gains: the clairvoyant gains significantly at "
+               f"{len(gains)} of {len(freqs)} frequencies; horizon captures half or more at {len(half)} of them "
+               + ("(met)." if len(half) == len(gains) else "(MISSED at the others).") if gains else
+               "* Target, at least half the clairvoyant's benefit where it gains: the clairvoyant gains significantly at "
+               "no frequency, so there is nothing to judge.") + " Per band: " + "; ".join(band_lines) + ".",
               f"* Horizon's flights end {float(alt.min()):+.0f} to {float(alt.max()):+.0f} ft (frequency means) from their "
               f"start altitude; {int(outside.sum())} of {paper.sizes['seed'] * paper.sizes['heading'] * len(freqs)} left the "
               "envelope.", ""]
@@ -215,10 +225,12 @@ def main(argv=None):
     args = ap.parse_args(argv)
     uavwind.setup()
     out = Path(args.out)
-    runs = {name: uavwind.open_sweep(out / name) if args.from_results else run(cfg, out / name, args.resume, over)
-            for name, cfg, over in RUNS}
+    for name, cfg, over in RUNS:
+        if not args.from_results:
+            run(cfg, out / name, args.resume, over)
     if args.sweeps_only:
         return 0
+    runs = {name: uavwind.open_sweep(out / name) for name, _, _ in RUNS}  # with their manifests (code hashes)
     lines = section_lines(runs, uavwind.open_sweep(args.one_step), cost_lines())
     write_section(Path(args.report), lines, SECTION, "## Health")
     print(f"wrote the {SECTION[3:]} section of {args.report}")
