@@ -133,6 +133,27 @@ def paper_lines(paper, clair, one_step) -> tuple[list[str], dict]:
               f"* Horizon's flights end {float(alt.min()):+.0f} to {float(alt.max()):+.0f} ft (frequency means) from their "
               f"start altitude; {int(outside.sum())} of {paper.sizes['seed'] * paper.sizes['heading'] * len(freqs)} left the "
               "envelope.", ""]
+    band = lambda table, name, lo, hi: np.mean([float(table["energy_corrected_power"]["mean"].sel(strategy=name, frequency=f))
+                                                for f in freqs if lo <= f < hi])
+    (_, l0, l1), (_, m0, m1), (_, s0, s1) = BANDS
+    lines += ["Why the targets are missed where they are (measured, not tuned):", "",
+              f"* Long waves: horizon gains {pct(band(st, 'horizon', l0, l1))} on average against exact's "
+              f"{pct(band(ost, 'exact', l0, l1))}. Over 8 s a turn's cost (the induced drag of the bank, the rate-limited "
+              "transient) is all inside the horizon and most of the better heading's saving is beyond it, so the planner "
+              "turns less than the one-step projection, which assumes steady flight at the new heading from the next update "
+              "on (NOTES 4.vi). A longer horizon values the heading: in the pilot recorded in guidance/horizon.py "
+              "(12 headings, seed 0, 1e-3 rad/ft) 16 s instead of 8 s raised the clairvoyant from +4.9 % to +8.0 % "
+              "and horizon from +3.0 % to +3.7 %, at twice the rollout cost; 8 s is the default (the cost target below).",
+              f"* Middle band: horizon {pct(band(st, 'horizon', m0, m1))} against exact's {pct(band(ost, 'exact', m0, m1))} and "
+              f"the clairvoyant's {pct(band(cst, 'clairvoyant', m0, m1))}: the loss is the prediction's, since the "
+              "clairvoyant flies the same optimizer and objective in the true field. Wavelengths of 1,300 to 5,000 ft are "
+              "two to ten horizons long (about 500 ft each): a linear field extrapolated over a horizon is already wrong "
+              "there, and the plan spends energy on a manoeuvre for wind that is not there (pilot, 3e-3 rad/ft: taylor "
+              "-4.3 %, track -10.5 %, clairvoyant +15.6 %).",
+              f"* Short waves: horizon {pct(band(st, 'horizon', s0, s1))} against exact's {pct(band(ost, 'exact', s0, s1))}: "
+              "where the in-situ gradient does not backcast the track the planner is told a uniform wind and keeps its "
+              "command, so it neither loses like the one-step strategies (or like the taylor prediction: -30 % at 5e-2 "
+              "rad/ft in the pilot) nor gains like the clairvoyant, whose plans ride the individual gusts.", ""]
     return lines, {"below": below, "best": float(e["mean"].sel(frequency=best))}
 
 

@@ -46,6 +46,13 @@ differs from the 0.02 s one by 1e-4 to 2e-2 relative across random plans at 1e-2
 and 2e-3 at 2e-3 rad/ft (measured): small beside the differences between plans the
 optimizer ranks, at a twenty-fifth of the cost.
 
+Horizon length: 8 s (two segments of one update) by default, for the cost (at most 5x a
+sweep with ``exact``).  Pilot (taper, track, 12 headings, seed 0, 1200 s), energy-corrected
+benefit at 3e-4 / 1e-3 / 3e-3 / 1e-2 / 5e-2 rad/ft: horizon 8 s +1.1 / +3.0 / -10.5 / -0.9 /
++0.0 %, 16 s +1.8 / +3.7 / -12.4 / -0.5 / -0.4 %; clairvoyant 8 s +1.5 / +4.9 / +15.6 /
++15.4 / +0.9 %, 16 s +2.0 / +8.0 / +18.5 / +13.8 / +4.2 %; horizon with the taylor
+prediction, 8 s: +1.3 / +3.5 / -4.3 / -8.0 / -30.2 %.
+
 Optimizer: fixed counts, so it vmaps.  The start is the better of the shifted previous
 plan and the hold plan; then ``iterations`` steps of projected steepest descent in
 box-scaled coordinates (the direction -g / max|g|, the largest component moving by the
