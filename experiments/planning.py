@@ -120,6 +120,7 @@ def paper_lines(paper, clair, one_step) -> tuple[list[str], dict]:
     outside = metrics.outside_envelope(paper).sel(strategy="horizon")
     p_mean = st["mean_power"].sel(strategy="horizon")["mean"]
     top = max(freqs, key=lambda f: float(p_mean.sel(frequency=f)))
+    cl_bound = lambda s: float(paper["bound_fraction"].sel(strategy=s, frequency=top, control="lift_coefficient").mean())
     lines += ["* Target, never significantly below zero (energy-corrected): "
               + ("met: the 95 % interval reaches 0 or above at every frequency." if not below else
                  f"MISSED at {len(below)} of {len(freqs)} frequencies ({', '.join(f'{f:.3g}' for f in below)}); the "
@@ -138,10 +139,12 @@ def paper_lines(paper, clair, one_step) -> tuple[list[str], dict]:
               f"* On the paper's measure horizon peaks at {pct(float(p_mean.sel(frequency=top)))} ({top:.3g} rad/ft), "
               f"energy-corrected {pct(float(e['mean'].sel(frequency=top)))} there: its flights end "
               f"{float(alt.sel(frequency=top)):+.0f} ft from their start on average, and "
-              f"{int(outside.sel(frequency=top))} of {paper.sizes['seed'] * paper.sizes['heading']} left the envelope. The "
-              "level planner commands gamma = 0 and its objective charges any descent, but where it drives the airspeed "
-              "command toward V_min in gusts the lift coefficient saturates and the aircraft sinks, which the rollout in "
-              "the predicted wind did not foresee: the altitude the paper's measure credits as a saving.", ""]
+              f"{int(outside.sel(frequency=top))} of {paper.sizes['seed'] * paper.sizes['heading']} left the envelope; the "
+              f"C_L bound is active {100 * cl_bound('horizon'):.0f} % of the time (reference {100 * cl_bound('reference'):.0f} %). "
+              "The level planner commands gamma = 0 and its objective charges any descent; with the lift coefficient "
+              "at its bound the aircraft cannot hold altitude, and the plans, rolled out in the predicted wind, do not "
+              "show it (consistent with the prediction error of the middle band below): the altitude the paper's measure "
+              "credits as a saving.", ""]
     band = lambda table, name, lo, hi: np.mean([float(table["energy_corrected_power"]["mean"].sel(strategy=name, frequency=f))
                                                 for f in freqs if lo <= f < hi])
     (_, l0, l1), (_, m0, m1), (_, s0, s1) = BANDS
