@@ -173,6 +173,9 @@ def shear_lines(ds) -> list[str]:
     names = [s for s in ds["strategy"].values if s != "reference"]
     b = {m: {s: float(statistics(ds, m)["mean"].sel(strategy=s).isel(frequency=0)) for s in names} for m, _ in MEASURES}
     h = b["mean_power"]["horizon"]
+    final = ds["final_heading_deg"].isel(frequency=0, seed=0) % 360.0
+    off = lambda s: float(np.minimum(abs(final.sel(strategy=s) - 135.0), abs(final.sel(strategy=s) - 315.0)).mean())
+    speed = lambda s: float(ds["final_airspeed_fts"].isel(frequency=0, seed=0).sel(strategy=s).mean())
     return ["### Linear shear", "",
             "The paper section's control, W_x = a y (a = 4.784e-3 1/s), 72 headings, benefit against the in-wind "
             "reference over the headings, paper's measure / energy-corrected: "
@@ -180,6 +183,11 @@ def shear_lines(ds) -> list[str]:
             + header(ds, "1 field"), "",
             f"* Target, at least exact's +{100 * EXACT_SHEAR:.2f} % (paper section): horizon {pct(h)}, "
             + ("met." if h >= EXACT_SHEAR else f"MISSED by {100 * (EXACT_SHEAR - h):.2f} points.")
+            + f" Both end near the best headings (135 and 315 deg: mean distance at the end exact {off('exact'):.2f} deg, "
+            f"horizon {off('horizon'):.2f} deg; final airspeed exact {speed('exact'):.1f} ft/s, horizon {speed('horizon'):.1f} "
+            "ft/s, where the shear's optimum is above V_ref); the difference is horizon's turn (paid for inside its "
+            "horizon, so flown more gently) and the fraction of a degree it stops short of the best heading, a change "
+            "whose saving lies mostly beyond 8 s."
             + " In a linear field the Taylor prediction is exact, so horizon and the clairvoyant fly the same plans"
             + (" (equal benefits here)." if abs(h - b["mean_power"]["clairvoyant"]) < 1e-9 else
                f" up to the track's trust (clairvoyant {pct(b['mean_power']['clairvoyant'])})."), ""]
