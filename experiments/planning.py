@@ -204,6 +204,20 @@ def turbulence_lines(ds) -> list[str]:
         lines += [f"| {s} | " + " | ".join(ci(st.sel(strategy=s, intensity=v)) for v in ds["intensity"].values) + " |"
                   for s in names]
         lines.append("")
+    alt = ds["final_altitude_ft"].mean(("seed", "heading"))
+    outside = metrics.outside_envelope(ds)
+    e = statistics(ds)
+    lines += ["Mean final altitude [ft] / flights outside the envelope (of "
+              f"{ds.sizes['seed'] * ds.sizes['heading']}):", "",
+              "| strategy | " + " | ".join(str(v) for v in ds["intensity"].values) + " |", "| --- |" + " --- |" * ds.sizes["intensity"]]
+    lines += [f"| {s} | " + " | ".join(f"{float(alt.sel(strategy=s, intensity=v)):+.0f} / {int(outside.sel(strategy=s, intensity=v))}"
+                                      for v in ds["intensity"].values) + " |" for s in ds["strategy"].values]
+    gain = [(s, v) for s in names for v in ds["intensity"].values if float(e["ci_low"].sel(strategy=s, intensity=v)) > 0]
+    lines += ["", "* " + (("Energy-corrected gains: " + ", ".join(f"{s} at {v}" for s, v in gain) + ".") if gain else
+                          "No strategy gains significantly on the energy-corrected measure at any intensity, the "
+                          "clairvoyant included (its commands change every 4 s, while the field's resolved waves, 80 ft "
+                          "and longer about a 2,500 ft length scale, pass in 1 s and more); where the paper's measure "
+                          "shows a gain, the altitude table shows it spent."), ""]
     return lines
 
 
