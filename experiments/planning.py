@@ -245,6 +245,19 @@ def glider_lines(ds) -> list[str]:
         held = [b for b in betas if float(mean.sel(strategy=s, shear=b)) >= 0]
         lines.append(f"* {s}: " + (f"{held[0]:g} 1/s" if held else f"none up to {betas[-1]:g} 1/s"))
     lines += [f"* Zhao 2004, offline optimal control: {ZHAO_BETA:g} 1/s.", ""]
+    zhao = min(betas, key=lambda b: abs(b - ZHAO_BETA))
+    at = lambda s, b: float(mean.sel(strategy=s, shear=b))
+    ground = float(ds.uavwind.config["wind.boundary_layer"]["height_ft"])
+    lines += [f"* At Zhao's shear ({zhao:g} 1/s): " + ", ".join(f"{s} {at(s, zhao):+.2f}" for s in names) + " ft/s; at "
+              f"{betas[-1]:g} 1/s: " + ", ".join(f"{s} {at(s, betas[-1]):+.2f}" for s in names) + " ft/s. The planner "
+              "loses less energy than the minimum-sink glide where the shear is strong, and less than exact_3d at every "
+              "shear, but holds its energy at none (Zhao's energy-neutral flight is an optimized periodic loop; what "
+              "was flown here is an 8 s horizon of two 4 s command segments, replanned every update).",
+              f"* With no strategy holding its energy, every flight sinks below the ground (z = 0, {ground:g} ft below "
+              f"the start: the reference's glide reaches it after {ground / abs(at('reference', betas[0])):.0f} s) and flies "
+              "the rest of its 1200 s in the linear layer's continuation below ground, as in the one-step section; the "
+              "band is a penalty in the plan, and a glider without energy cannot obey it. The rates are the model's, "
+              "compared between strategies, not a glider's over real ground.", ""]
     return lines
 
 
