@@ -280,7 +280,10 @@ def section_lines(runs, one_step, cost) -> list[str]:
              "Issue #15: `horizon` plans its commands over a horizon by jax.grad through a rollout of the closed loop "
              "the simulation flies, on the energy-corrected power, with a prediction of the wind from its own "
              "measurements; `clairvoyant` is the same planner flown in the true field (a bound, not flyable). "
-             "Design and the measurements behind its choices: `uavwind/guidance/horizon.py`.", ""]
+             "Design and the measurements behind its choices: `uavwind/guidance/horizon.py`. The sweeps ran on code "
+             "(hashes below) that differs from the final code of the issue by docstrings, `uavwind bench` and this "
+             "script only; three of their flights (horizon at 2.0e-3 and 4.1e-2 rad/ft, the clairvoyant at 3.7e-3) "
+             "flown again by the final code are bit-identical in both measures.", ""]
     paper, _ = paper_lines(runs["paper"], runs["paper_clairvoyant"], one_step)
     return lines + paper + shear_lines(runs["shear"]) + turbulence_lines(runs["turbulence"]) + glider_lines(runs["glider"]) + cost
 
