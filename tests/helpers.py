@@ -31,3 +31,22 @@ def assert_identical(a: xr.Dataset, b: xr.Dataset):
 
 def manifest(path):
     return json.loads((path / store.MANIFEST).read_text())
+
+
+def assert_refused(config, override: dict, key: str, capsys):
+    """``override`` of ``config`` is a ConfigError naming ``key`` in the API, and exit 2 with
+    one message naming it (no traceback) on the command line."""
+    import pytest
+
+    import uavwind
+    from uavwind import cli
+    from uavwind.config import ConfigError
+
+    with pytest.raises(ConfigError, match=key):
+        uavwind.load(str(config), override)
+    args = ["simulate", str(config)]
+    for k, v in override.items():
+        args += ["--set", f"{k}={v if not isinstance(v, (list, str)) else repr(v).replace(chr(39), chr(34))}"]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert key in err and "Traceback" not in err

@@ -17,15 +17,15 @@ import numpy as np
 import pytest
 
 import uavwind
-from uavwind import api, cli, flight
+from uavwind import api, flight
 from uavwind.guidance import GuidanceEvents, Strategy
 from uavwind.tracking import Command
-from uavwind.config import ConfigError
 from uavwind.guidance.horizon import HorizonState
 from uavwind.normalization import wind_key
 from uavwind.wind import WindSample
 
 from conftest import CONFIGS
+from helpers import assert_refused
 
 PAPER = CONFIGS / "paper.toml"
 SHEAR = CONFIGS / "shear.toml"
@@ -226,14 +226,7 @@ def test_a_non_finite_prediction_holds_the_command_and_is_counted(calm_update):
 ])
 def test_bad_horizon_settings_exit_2(override, key, capsys):
     override = {"guidance.strategy": "horizon", **override}
-    with pytest.raises(ConfigError, match=key):
-        uavwind.load(str(CONFIGS / "scaneagle.toml"), override)
-    args = ["simulate", str(CONFIGS / "scaneagle.toml")]
-    for k, v in override.items():
-        args += ["--set", f"{k}={v if not isinstance(v, (list, str)) else repr(v).replace(chr(39), chr(34))}"]
-    assert cli.main(args) == 2
-    err = capsys.readouterr().err
-    assert key in err and "Traceback" not in err
+    assert_refused(CONFIGS / "scaneagle.toml", override, key, capsys)
 
 
 def test_planner_flights_batched_equal_the_single_flights_bit_for_bit():

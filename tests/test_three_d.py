@@ -16,9 +16,7 @@ import numpy as np
 import pytest
 
 import uavwind
-from uavwind import cli
 from uavwind.aircraft import drag, reference_flight_path, v_ref
-from uavwind.config import ConfigError
 from uavwind.dynamics import FlightState
 from uavwind.flight import reference_command
 from uavwind.guidance import OneStepProblem, get
@@ -30,6 +28,7 @@ from uavwind.sensors import Measurement
 from uavwind.wind import WindSample
 
 from conftest import CONFIGS
+from helpers import assert_refused
 
 GLIDER = str(CONFIGS / "glider.toml")
 
@@ -214,11 +213,4 @@ def test_level_strategies_ignore_the_3d_settings(sim):
     ({"guidance.objective": "thrust"}, "objective"),
 ])
 def test_bad_3d_settings_exit_2(override, key, capsys):
-    with pytest.raises(ConfigError, match=key):
-        uavwind.load(str(CONFIGS / "scaneagle.toml"), override)
-    args = ["simulate", str(CONFIGS / "scaneagle.toml")]
-    for k, v in override.items():
-        args += ["--set", f"{k}={v if not isinstance(v, (list, str)) else repr(v).replace(chr(39), chr(34))}"]
-    assert cli.main(args) == 2
-    err = capsys.readouterr().err
-    assert key in err and "Traceback" not in err
+    assert_refused(CONFIGS / "scaneagle.toml", override, key, capsys)
