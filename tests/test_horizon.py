@@ -93,7 +93,7 @@ def test_the_rollout_in_the_true_field_reproduces_the_simulated_flight():
     assert strategy.rollout_steps == 200
     _, lo, hi, _ = strategy.planning_problem(measurement, strategy.init(context), context)
     u = jnp.asarray(np.random.default_rng(3).uniform(np.asarray(lo), np.asarray(hi)))
-    commands = strategy._commands(u, strategy._anchor(strategy.init(context), None), context)
+    commands = strategy._commands(u, strategy._anchor(strategy.init(context)), context)
 
     # The flight of those commands, one per update, and the rollout from its first update.
     played = prob.components._replace(strategy=Playback(tuple(map(tuple, np.asarray(commands).tolist()))))
@@ -193,7 +193,7 @@ def test_the_plan_carried_between_updates_is_the_shifted_previous_plan(calm_upda
     assert float(command.airspeed) == pytest.approx(v0, abs=1e-14)
     # Segments of two updates: the next update is still inside the first segment, no shift.
     long = dataclasses.replace(strategy, segment_updates=2.0)
-    anchor = long._anchor(previous, None)
+    anchor = long._anchor(previous)
     lo, hi = long._box(anchor, context)
     scale = jnp.stack([context.params.dv_max, context.params.dpsi_max])
     np.testing.assert_allclose(np.asarray(long._warm(previous.plan, anchor, context, lo, hi)),

@@ -348,7 +348,7 @@ class Horizon(Strategy):
             state = state._replace(track=_push(state.track, flight.position, measurement.wind.velocity,
                                                jnp.asarray(context.time, flight.airspeed.dtype)))
         loop = self._loop(measurement, state, context)
-        anchor = self._anchor(state, flight)
+        anchor = self._anchor(state)
         lo, hi = self._box(anchor, context)
 
         def objective(u):
@@ -358,16 +358,15 @@ class Horizon(Strategy):
         return objective, lo, hi, state
 
     @staticmethod
-    def _anchor(state, flight):
+    def _anchor(state):
         """The command flown since the last update (the plan's first segment): the box's centre."""
-        del flight
         return Command(state.plan[0, 0], state.plan[0, 1], state.plan[0, 2])
 
     def update(self, measurement, state, context):
         flight = measurement.state
         dtype = flight.airspeed.dtype
         objective, lo, hi, state = self.planning_problem(measurement, state, context)
-        anchor = self._anchor(state, flight)
+        anchor = self._anchor(state)
         starts = jnp.stack([self._warm(state.plan, anchor, context, lo, hi), jnp.zeros_like(lo)])
         values = jax.vmap(objective)(starts)
         first = jnp.argmin(values)  # the warm start only where strictly better than holding
