@@ -21,6 +21,7 @@ FAULT = {
     "sweep.values_per_chunk": 1,
 }
 CHUNKS = 4
+FAULT_SETS = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in FAULT.items()), [])
 
 
 def assert_identical(a: xr.Dataset, b: xr.Dataset):

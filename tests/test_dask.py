@@ -42,7 +42,7 @@ def test_local_cluster_matches_local_backend_bit_for_bit_in_other_chunks(quick_l
     # chunks of 2 frequencies against the local sweep's 1 (one sweep for both claims: each
     # Dask sweep compiles in fresh worker processes, the suite's most expensive step).
     ds = api.sweep(QUICK, {**FAULT, "sweep.values_per_chunk": 2}, backend="dask", workers=2, out=tmp_path / "dask",
-                   progress="quiet")
+                   progress="quiet", figures=False)
     assert ds.attrs["backend"] == "dask" and ds.attrs["chunks"] == 2  # 4 frequencies in blocks of 2
     assert quick_local.attrs["chunks"] == 4
     assert_identical(ds, quick_local)

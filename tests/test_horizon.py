@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import uavwind
-from uavwind import api, flight
+from uavwind import api, flight, guidance
 from uavwind.guidance import GuidanceEvents, Strategy
 from uavwind.tracking import Command
 from uavwind.guidance.horizon import HorizonState
@@ -33,10 +33,14 @@ NOWIND = CONFIGS / "nowind.toml"
 
 
 def at_start(config, overrides):
-    """(problem, realized model, state, measurement, context) at the first update."""
+    """(problem, realized model, state, measurement, context) at the first update, the state
+    started by the reference strategy (its actuators at the law's value for V_ref, Psi_ref):
+    the planner's own start costs a compile of the planner (4 s), or 12 s run op by op."""
     prob = uavwind.problem(str(config), overrides)
     comps = prob.components
-    model, state, sensor_key = flight.start(prob.model, wind_key(prob.base_seed, 0), comps, prob.schedule.dt)
+    reference = comps._replace(strategy=guidance.get("reference"))
+    start = jax.jit(flight.start, static_argnums=(2, 3))
+    model, state, sensor_key = start(prob.model, wind_key(prob.base_seed, 0), reference, prob.schedule.dt)
     measurement, context = flight.update_inputs(state, model, comps, prob.schedule.dt, sensor_key)
     return prob, model, state, measurement, context
 

@@ -24,7 +24,7 @@ from uavwind.cli import main
 from uavwind.results import versions
 
 from conftest import CONFIGS, REPO
-from helpers import FAULT, QUICK, manifest
+from helpers import FAULT, FAULT_SETS, QUICK, manifest
 
 CORES = os.cpu_count() or 1
 NOWIND = str(CONFIGS / "nowind.toml")
@@ -163,15 +163,11 @@ def test_a_dask_worker_with_other_settings_is_named():
 
 # ---------------------------------------------------------------- resume under other settings
 
-# One chunk of test_store's FAULT grid: the same compiled program.
-ONE_CHUNK = {**FAULT, "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": FAULT["sweep.axes.wind.sinusoidal.frequency_rad_per_ft"][:1]}
-ONE_CHUNK_SETS = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in ONE_CHUNK.items()), [])
-
-
 @pytest.fixture(scope="module")
 def one_chunk(tmp_path_factory):
-    out = tmp_path_factory.mktemp("runtime") / "one"
-    api.sweep(QUICK, ONE_CHUNK, out=out, progress="quiet")
+    """The FAULT sweep (test_dask's and test_store's program, compiled once per session), no figures."""
+    out = tmp_path_factory.mktemp("runtime") / "fault"
+    api.sweep(QUICK, FAULT, out=out, progress="quiet", figures=False)
     return out
 
 
@@ -190,7 +186,7 @@ def test_resume_under_other_numerics_settings_is_refused(one_chunk, tmp_path, ca
     m = manifest(out)
     m["runtime"][entry] = value
     (out / store.MANIFEST).write_text(json.dumps(m))
-    assert main(["sweep", str(QUICK), "--out", str(out), "--resume", "--quiet"] + ONE_CHUNK_SETS) == 2
+    assert main(["sweep", str(QUICK), "--out", str(out), "--resume", "--quiet"] + FAULT_SETS) == 2
     err = capsys.readouterr().err
     assert "other runtime settings" in err and needle in err and len(err.strip().splitlines()) == 1
     assert manifest(out) == m  # nothing written
@@ -203,5 +199,5 @@ def test_resume_under_other_device_and_thread_flags_is_accepted(one_chunk, tmp_p
     m["runtime"].update(host_devices=1, xla_flags="--xla_force_host_platform_device_count=1 --xla_cpu_max_isa=AVX "
                                                   "--xla_cpu_multi_thread_eigen=false")
     (out / store.MANIFEST).write_text(json.dumps(m))
-    ds = api.sweep(QUICK, ONE_CHUNK, out=out, resume=True, progress="quiet")
+    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == []

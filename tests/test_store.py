@@ -26,7 +26,7 @@ from uavwind.cli import main
 from uavwind.results import SWEEP_STORE
 
 
-from helpers import CHUNKS, FAULT, QUICK, assert_identical, manifest  # noqa: F401  (shared with test_dask, test_runtime)
+from helpers import CHUNKS, FAULT, FAULT_SETS, QUICK, assert_identical, manifest  # noqa: F401  (shared with test_dask, test_runtime)
 
 
 def listed(path) -> set[int]:
@@ -63,7 +63,7 @@ def test_manifest_lists_every_chunk_with_checksums(reference):
 
 def test_resume_of_a_finished_sweep_computes_nothing(reference, tmp_path):
     out = copy_of(reference, tmp_path)
-    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
+    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == []
     assert_identical(ds, reference[0])
 
@@ -78,7 +78,7 @@ def test_unlisted_chunk_reads_missing_and_is_recomputed(reference, tmp_path):
     assert np.isnan(partial["mean_power"].isel(frequency=2)).all()
     assert (partial["nonfinite_steps"].isel(frequency=2) == -1).all()
     assert np.isfinite(partial["mean_power"].isel(frequency=[0, 1, 3])).all()
-    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
+    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == [2]
     assert_identical(ds, reference[0])
     assert_identical(open_sweep(out), reference[0])
@@ -89,7 +89,7 @@ def test_truncated_chunk_file_is_detected_and_recomputed(reference, tmp_path):
     damaged = out / SWEEP_STORE / "mean_power" / "0.1.0.0"
     data = damaged.read_bytes()
     damaged.write_bytes(data[: len(data) // 2])
-    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
+    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == [1]
     assert_identical(ds, reference[0])
     assert_identical(open_sweep(out), reference[0])
@@ -119,7 +119,7 @@ def test_crash_between_chunk_files_and_commit_leaves_the_chunk_unlisted(referenc
     raw = xr.open_zarr(out / SWEEP_STORE, consolidated=False)["mean_power"].isel(frequency=2).values
     assert np.isfinite(raw).all()
     assert np.isnan(open_sweep(out)["mean_power"].isel(frequency=2)).all()
-    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
+    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == [2, 3]
     assert_identical(ds, reference[0])
 
@@ -158,7 +158,7 @@ def test_resume_across_a_change_of_the_simulation_code_is_refused(reference, tmp
     out = copy_of(reference, tmp_path)
     monkeypatch.setattr(store, "code_hash", lambda: "0" * 64)
     with pytest.raises(store.OutputError, match="changed simulation code"):
-        api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
+        api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
 
 
 def test_code_hash_covers_every_module_of_the_package(tmp_path, monkeypatch):
@@ -194,7 +194,7 @@ def test_a_second_sweep_on_a_directory_in_use_is_refused(reference, tmp_path, ca
             assert main(["sweep", str(QUICK), "--out", str(out), flag, "--quiet"] + sets) == 2
             assert "another uavwind sweep is writing" in capsys.readouterr().err
     assert manifest(out) == before
-    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")  # free again
+    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)  # free again
     assert json.loads(ds.attrs["computed_chunks"]) == []
 
 
@@ -228,7 +228,7 @@ def test_write_failure_stops_cleanly_and_keeps_finished_chunks(reference, tmp_pa
     for name in partial.data_vars:
         assert np.array_equal(partial[name].isel(frequency=[0, 1]).values, reference[0][name].isel(frequency=[0, 1]).values,
                               equal_nan=True)
-    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
+    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == [2, 3]
     assert_identical(ds, reference[0])
 
@@ -250,7 +250,7 @@ def test_sigkill_then_resume_is_identical_and_recomputes_only_missing_chunks(ref
     done = listed(out)
     assert 1 <= len(done) < CHUNKS, f"kill landed after {len(done)} chunks; the test needs an interrupted sweep"
     time.sleep(0.1)
-    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet")
+    ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert sorted(json.loads(ds.attrs["computed_chunks"])) == sorted(set(range(CHUNKS)) - done)
     assert_identical(ds, reference[0])
     assert_identical(open_sweep(out), reference[0])
@@ -264,7 +264,6 @@ def _tree(path) -> dict:
     return {p.relative_to(path).as_posix(): (None if p.is_dir() else p.read_bytes()) for p in sorted(path.rglob("*"))}
 
 
-FAULT_SETS = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in FAULT.items()), [])
 
 
 def test_contents_tells_uavwind_files_from_the_users(tmp_path):
@@ -413,7 +412,7 @@ def test_the_realistic_wind_section_is_written_in_place_and_kept_by_the_paper_re
 def test_resume_compares_values_not_their_spelling(reference, tmp_path):
     out = copy_of(reference, tmp_path)
     assert manifest(out)["config"]["simulation"]["duration_s"] == 200.0
-    ds = api.sweep(QUICK, {**FAULT, "simulation.duration_s": 200}, out=out, resume=True, progress="quiet")
+    ds = api.sweep(QUICK, {**FAULT, "simulation.duration_s": 200}, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == []
     assert store.config_hash({"a": {"b": 200}}) == store.config_hash({"a": {"b": 200.0}})
     assert store.config_hash({"a": {"b": True}}) != store.config_hash({"a": {"b": 1.0}})
@@ -429,17 +428,18 @@ def test_ctrl_c_in_the_run_loop_prints_the_resume_command_and_exits_130(referenc
         return real(self, chunk, part, wall_time_s)
 
     monkeypatch.setattr(store.Store, "write_chunk", interrupt_at_third)
-    assert main(["sweep", str(QUICK), "--out", str(out), "--quiet"] + FAULT_SETS) == 130
+    assert main(["sweep", str(QUICK), "--out", str(out), "--quiet", "--no-figures"] + FAULT_SETS) == 130
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     prefix = "uavwind: interrupted; finish the sweep with: "
     assert err.startswith(prefix)
     cmd = shlex.split(err.strip()[len(prefix):])
     assert cmd[:2] == ["uavwind", "sweep"] and "--resume" in cmd and cmd[cmd.index("--out") + 1] == str(out)
+    assert "--no-figures" in cmd  # as started: the finished sweep draws no figures either
     assert listed(out) == {0, 1}
     monkeypatch.setattr(store.Store, "write_chunk", real)
     assert main(cmd[1:]) == 0  # the printed command finishes it
-    assert listed(out) == set(range(CHUNKS))
+    assert listed(out) == set(range(CHUNKS)) and not (out / "figures").exists()
     assert_identical(open_sweep(out), reference[0])
 
 

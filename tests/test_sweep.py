@@ -181,7 +181,7 @@ def test_uniform_wind_gives_zero_benefit():
         QUICK,
         {**SMALL, "wind.model": "uniform", "wind.uniform.velocity_fts": [12.0, -20.0, 0.0],
          "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-3], "sweep.strategies": ["reference", "airspeed+heading"]},
-        progress="quiet",
+        progress="quiet", devices=1,  # one compile: the numbers do not depend on the device count
     )
     b = metrics.benefit(ds, "mean_power", "in_wind")
     np.testing.assert_allclose(b.values, 0.0, atol=1e-10)

@@ -281,6 +281,7 @@ def sweep(
     workers: int | None = None,
     progress: str = "auto",
     devices: int | None = None,
+    figures: bool = True,
     **sections,
 ):
     """Evaluate every ``[sweep] strategies`` over the grid; returns the labelled dataset.
@@ -302,6 +303,8 @@ def sweep(
         progress: "auto" (bar on a terminal, lines otherwise), "bar", "lines" or "quiet".
         devices: shard each chunk over at most this many CPU devices (default: all, one per
             core; more than the process has is refused); the numbers do not depend on it.
+        figures: with ``out``, draw the figures at the end (about 3 s; ``plots.sweep_figures``
+            draws them later from disk).
 
     Returns:
         ``xarray.Dataset`` with dimensions (strategy, [extra axes], frequency, seed, heading).
@@ -378,7 +381,8 @@ def sweep(
             store.set_attrs({k: template.attrs[k] for k in ("wall_time_s", "backend", "devices", "computed_chunks")})
             metrics.summary_table(template).to_csv(path / SUMMARY_CSV, index=False)
             _write_sample_trajectory(plan, path)
-            plots.sweep_figures(path)
+            if figures:
+                plots.sweep_figures(path)
         except OSError as e:
             raise store_mod.OutputError(
                 f"{path}: every chunk is saved, but writing the summary and figures failed ({e.strerror or e}); "

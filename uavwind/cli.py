@@ -93,6 +93,8 @@ def _sweep_command(args, out, resume: bool) -> str:
             cmd += [flag, str(value)]
     if args.quiet:
         cmd.append("--quiet")
+    if args.no_figures:
+        cmd.append("--no-figures")
     if resume or args.resume:
         cmd.append("--resume")
     elif args.overwrite:
@@ -173,7 +175,8 @@ def _cmd_sweep(args):
 
     ds = _interruptible(lambda: api.sweep(
         args.config, _overrides(args.set), out=out, overwrite=args.overwrite, resume=args.resume, backend=args.backend,
-        scheduler=args.scheduler, workers=args.workers, progress=progress, devices=args.devices), hint)
+        scheduler=args.scheduler, workers=args.workers, progress=progress, devices=args.devices,
+        figures=not args.no_figures), hint)
     n_bad = int((ds["nonfinite_steps"] > 0).sum())
     if not args.quiet:
         from .metrics import outside_envelope
@@ -249,6 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --backend dask: a running scheduler (default: start a LocalCluster, one worker per core)")
     w.add_argument("--workers", type=int, metavar="N", help="with --backend dask and no --scheduler: LocalCluster workers")
     w.add_argument("--quiet", action="store_true", help="print nothing")
+    w.add_argument("--no-figures", action="store_true",
+                   help="write the results and the table, not the figures (`uavwind plot DIR` draws them later)")
     w.add_argument("--dry-run", action="store_true",
                    help="print the work (flights, trajectory-steps, chunks) and the estimated time, then exit")
     w.add_argument("--devices", type=int, metavar="N",

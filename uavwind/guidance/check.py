@@ -18,6 +18,8 @@ Relative error of a sample: max |closed - autodiff| / max |autodiff| over the en
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,6 +33,8 @@ from .projected_power_3d import derivatives_3d, projected_power_3d, projection_i
 from .second_order import derivatives
 
 
+# Jitted: drawn op by op, the samples took longer (8 s each) than the comparison.
+@partial(jax.jit, static_argnames=("n", "scales"))
 def _samples(key, n, aircraft, params, scales):
     """n random (delta, V0, Psi0, LevelWind) with the four shares described above."""
     dtype = jnp.result_type(aircraft.rho_bar)
@@ -99,8 +103,17 @@ KIND_NAMES = ("uniform", "linear", "sinusoidal", "near_singular")
 KIND_NAMES_3D = ("uniform", "linear", "turbulence", "near_singular")
 
 
-def _samples_3d(key, n, aircraft, params, scales):
-    """n random (delta, FlightState, WindSample, kind) in 3-D, the four shares of the module docstring."""
+def _turbulence_spec(scales, dtype):
+    """The turbulence of the samples: the model's defaults with sigma 10 ft/s, L 1,750 ft, 64 modes."""
+    table = {**{k: key.default for k, key in turbulence.KEYS.items()}, "sigma_fts": 10.0, "length_scale_ft": 1750.0,
+             "modes": 64, "mean_direction_deg": 90.0}
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), turbulence.normalize(table, scales))
+
+
+@partial(jax.jit, static_argnames=("n",))
+def _samples_3d(key, n, aircraft, params, spec):
+    """n random (delta, FlightState, WindSample, kind) in 3-D, the four shares of the module
+    docstring; ``spec`` the turbulence's (``_turbulence_spec``)."""
     dtype = jnp.result_type(aircraft.rho_bar)
     ks = jax.random.split(key, 14)
     u = lambda k, shape=(n,), lo=0.0, hi=1.0: jax.random.uniform(k, shape, dtype, lo, hi)
@@ -124,9 +137,6 @@ def _samples_3d(key, n, aircraft, params, scales):
     cross = jnp.zeros((n, 3, 3), dtype).at[:, 0, 1].set(skew[:, 2]).at[:, 1, 0].set(-skew[:, 2]).at[:, 0, 2].set(
         -skew[:, 1]).at[:, 2, 0].set(skew[:, 1]).at[:, 1, 2].set(skew[:, 0]).at[:, 2, 1].set(-skew[:, 0])
     g_sing = c * (1.0 - eps)[:, None, None] * jnp.eye(3, dtype=dtype) + cross
-    table = {**{k: key.default for k, key in turbulence.KEYS.items()}, "sigma_fts": 10.0, "length_scale_ft": 1750.0,
-             "modes": 64, "mean_direction_deg": 90.0}
-    spec = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), turbulence.normalize(table, scales))
     field = turbulence.realize(spec, ks[10])
     points = u(ks[11], (n, 4), -200.0, 200.0)
     w_turb = jax.vmap(lambda x: turbulence.sample(field, x[:3], x[3]))(points)
@@ -165,8 +175,8 @@ def check_hessian_3d(problem, samples: int = 1000, seed: int = 0) -> dict:
     """
     model = problem.model
     aircraft, params = model.aircraft, model.guidance
-    delta, state, wind, kind = _samples_3d(jax.random.fold_in(jax.random.key(seed), 3), samples, aircraft, params,
-                                           problem.scales)
+    spec = _turbulence_spec(problem.scales, jnp.result_type(aircraft.rho_bar))
+    delta, state, wind, kind = _samples_3d(jax.random.fold_in(jax.random.key(seed), 3), samples, aircraft, params, spec)
     pairs, singular = _compare_3d(delta, state, wind, aircraft, params)
     errors = {}
     for g, h, g_ad, h_ad in pairs:
