@@ -10,7 +10,7 @@ rounds (a shared machine's slow spells hit every variant alike).  Variants:
 
 * ``production``: ``wind.turbulence.sample`` (polynomial sincos, the modes' gradient
   terms c_n k_n^T formed at each query);
-* ``libm sincos``: the same with the held libm sine and cosine (``trig.sincos``);
+* ``libm sincos``: the same with libm's sine and cosine, held like ``trig.sincos``;
 * ``outer once per flight``: c_n k_n^T formed once per realization and read at each query;
 * ``libm, outer once``: both of the above;
 * ``no trigonometry``: production with sin and cos replaced by arithmetic (not a wind: the
@@ -28,7 +28,10 @@ import numpy as np
 
 import uavwind
 from uavwind import config, normalization
-from uavwind.trig import sincos, sincos_vector
+from uavwind.trig import held, sincos
+
+# libm's sine and cosine, held once per element like trig.sincos (what it ran before issue #16).
+libm_sincos = held(lambda x: (jnp.sin(x), jnp.cos(x)), lambda primals, out, tangents: (out[1] * tangents[0], -out[0] * tangents[0]))
 from uavwind.wind import turbulence as T
 from uavwind.wind.base import WindSample, dot, matvec, tree_sum
 
@@ -49,9 +52,9 @@ def kernel(trig, outer_once):
 
 VARIANTS = {
     "production": lambda params, r, t: T.sample(params[0], r, t),
-    "libm sincos": kernel(sincos, False),
-    "outer once per flight": kernel(sincos_vector, True),
-    "libm, outer once": kernel(sincos, True),
+    "libm sincos": kernel(libm_sincos, False),
+    "outer once per flight": kernel(sincos, True),
+    "libm, outer once": kernel(libm_sincos, True),
     "no trigonometry": kernel(lambda x: (x, 1.0 - x), False),
 }
 

@@ -269,10 +269,11 @@ def test_headings_and_step_budget_that_are_allowed():
     sweep = schema()["sweep"]["headings_deg"]
     assert sweep.check([0.0, 359.5]) is None and sweep.check({"start": 0.0, "stop": 360.0, "step": 5.0}) is None
     assert sweep.check({"start": 0.0, "stop": 365.0, "step": 100.0}) is None  # 0, 100, 200, 300
-    long = load(CONFIGS / "quick.toml", {"simulation.duration_s": 400_000.0, "simulation.max_steps": 20_000_000})
-    assert long["simulation"]["max_steps"] == 20_000_000
+    # A 111 h flight, in waves long enough that its phases stay in the sine's range.
+    long = {"simulation.duration_s": 400_000.0, "wind.sinusoidal.frequency_rad_per_ft": 1e-3}
+    assert load(CONFIGS / "quick.toml", {**long, "simulation.max_steps": 20_000_000})["simulation"]["max_steps"] == 20_000_000
     with pytest.raises(ConfigError, match="max_steps"):
-        load(CONFIGS / "quick.toml", {"simulation.duration_s": 400_000.0})  # 2e7 steps: above the default budget
+        load(CONFIGS / "quick.toml", long)  # 2e7 steps: above the default budget
 
 
 def test_config_round_trips_through_to_dict():

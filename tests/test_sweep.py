@@ -446,8 +446,11 @@ def test_progress_shows_the_compile_and_takes_the_eta_from_the_chunks_after_it(c
 
 def test_sweep_in_which_every_flight_went_nonfinite_keeps_what_it_computed(tmp_path, capsys):
     out = tmp_path / "blown"
-    # SMALL's grid and flights (its compiled chunks), in a wind of a million ft/s: nothing stays finite
-    sets = [f"{k}={json.dumps(v)}" for k, v in {**SMALL, "wind.sinusoidal.mean_speed_fts": [1e6, 1e6]}.items()]
+    # SMALL's grid and flights (its compiled chunks), in a wind of a million ft/s: nothing stays
+    # finite.  The config's own frequency (not flown: the axis replaces it) lowered to the
+    # axis's first, so that 40 s in such a wind keeps the phases in the sine's range.
+    blown = {**SMALL, "wind.sinusoidal.mean_speed_fts": [1e6, 1e6], "wind.sinusoidal.frequency_rad_per_ft": 1e-3}
+    sets = [f"{k}={json.dumps(v)}" for k, v in blown.items()]
     rc = main(["sweep", str(QUICK), "--out", str(out)] + sum((["--set", s] for s in sets), []))
     captured = capsys.readouterr()
     assert rc == 1 and "every flight went non-finite" in captured.err and "Traceback" not in captured.err

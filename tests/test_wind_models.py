@@ -352,3 +352,17 @@ def test_shear_layer_config_sweeps_beta_from_0_to_0_1_over_every_strategy():
     plan = montecarlo.plan(cfg)
     assert plan.dims == ("strategy", "shear", "seed", "heading")
     assert plan.shape == (6, 11, 1, 24)
+
+
+@pytest.mark.parametrize("section, key, refused, accepted", [
+    ("wind.sinusoidal", "frequency_rad_per_ft", 5.0, 0.5),
+    ("wind.gust", "length_ft", 1.0, 10.0),
+    ("wind.turbulence", "min_wavelength_ft", 1.0, 10.0),
+])
+def test_phases_beyond_the_polynomial_sines_range_are_refused(section, key, refused, accepted):
+    """1200 s flights get up to ~5e5 ft from their start: waves of 1 ft or 5 rad/ft have
+    phases beyond 2^19 pi (1.6e6 rad), where trig.sincos is NaN; a tenth of that is fine."""
+    with pytest.raises(ConfigError) as e:
+        load(_config(section, **{key: refused}))
+    assert f"[{section}] {key}" in str(e.value) and "2^19 pi" in str(e.value) and "1200 s flight" in str(e.value)
+    assert load(_config(section, **{key: accepted}))[section][key] == accepted

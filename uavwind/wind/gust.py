@@ -21,6 +21,7 @@ the field vmaps.  The field is frozen: zero time rate.  The shape is an index am
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -28,7 +29,7 @@ import jax.numpy as jnp
 
 from ..settings import choice, number, vector
 from ..trig import sincos
-from .base import WindModel, WindSample, dot, horizontal_unit, register, stream
+from .base import PHASE_READS, WindModel, WindSample, dot, horizontal_unit, phase_limit, register, stream
 
 NAME = "gust"
 SHAPES = ("one_minus_cosine", "pulse", "sinusoidal")
@@ -117,6 +118,18 @@ KEYS = {
 }
 
 
+def check(table) -> list:
+    """The phases pi s / d and 2 pi s / d + phi stay inside ``trig.sincos``'s range for the
+    whole flight (s = n . r - s_0)."""
+    reach_ft, room = phase_limit(table)
+    d = table["length_ft"]
+    if 2.0 * math.pi * (reach_ft + abs(table["start_ft"])) / d >= room:
+        return [("length_ft", d, f"at least {2.0 * math.pi * (reach_ft + abs(table['start_ft'])) / room:.3g} ft for a "
+                 f"{table['simulation.duration_s']:g} s flight (the phases of shorter gusts leave the range of the "
+                 "polynomial sine, |phase| < 2^19 pi)")]
+    return []
+
+
 def normalize(table, scales) -> GustSpec:
     """The normalized spec of the ``[wind.gust]`` table (NOTES section 1)."""
     angle = scales.angle(table["front_direction_deg"])
@@ -129,4 +142,4 @@ def normalize(table, scales) -> GustSpec:
     )
 
 
-GUST = register(WindModel(NAME, realize, sample, normalize, KEYS))
+GUST = register(WindModel(NAME, realize, sample, normalize, KEYS, check, reads=PHASE_READS))

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from ..settings import number, vector
 from ..trig import sincos
-from .base import WindModel, WindSample, dot, horizontal_unit, register
+from .base import PHASE_READS, WindModel, WindSample, dot, horizontal_unit, phase_limit, register
 
 
 class SinusoidalSpec(NamedTuple):
@@ -118,9 +118,19 @@ KEYS = {
 
 
 def check(table) -> list:
-    """The mean-speed range is [low, high] with 0 <= low <= high."""
+    """The mean-speed range is [low, high] with 0 <= low <= high; the phases omega n . r +
+    phi + nu t stay inside ``trig.sincos``'s range for the whole flight."""
     lo, hi = table["mean_speed_fts"]
-    return [] if 0 <= lo <= hi else [("mean_speed_fts", [lo, hi], "[low, high] with 0 <= low <= high")]
+    if not 0 <= lo <= hi:
+        return [("mean_speed_fts", [lo, hi], "[low, high] with 0 <= low <= high")]
+    reach_ft, room = phase_limit(table, hi * (1.0 + table["eps_m"]))
+    room -= abs(table["phase_rate_rad_per_s"]) * table["simulation.duration_s"]
+    omega = table["frequency_rad_per_ft"]
+    if omega * reach_ft >= room:
+        return [("frequency_rad_per_ft", omega, f"at most {max(room, 0.0) / reach_ft:.3g} rad/ft for a "
+                 f"{table['simulation.duration_s']:g} s flight (the phases of higher frequencies leave the range of "
+                 "the polynomial sine, |phase| < 2^19 pi)")]
+    return []
 
 
 def normalize(table, scales) -> SinusoidalSpec:
@@ -136,4 +146,4 @@ def normalize(table, scales) -> SinusoidalSpec:
     )
 
 
-SINUSOIDAL = register(WindModel("sinusoidal", realize, sample, normalize, KEYS, check))
+SINUSOIDAL = register(WindModel("sinusoidal", realize, sample, normalize, KEYS, check, reads=PHASE_READS))

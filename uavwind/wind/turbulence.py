@@ -28,8 +28,8 @@ resolves (``resolved_fraction``; 0.99 for the defaults at 15,000 ft, von Karman)
 
 The wind, its gradient -sum_n c_n k_n^T sin(.) and its time rate -G U_a are sums over modes
 in closed form; the sums run in a fixed pairwise order (``base.tree_sum``), and the phases'
-sines and cosines are polynomials (``trig.sincos_vector``: within 2 ulp of libm's; the
-query 1.4x faster than with libm's, benchmarks/README.md).
+sines and cosines are polynomials (``trig.sincos``: within 2 ulp of libm's; the query 1.4x
+faster than with libm's, benchmarks/README.md).
 
 Intensity and length scale (``standard_turbulence``), h the height above ground [ft]:
 
@@ -61,8 +61,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..settings import boolean, choice, integer, number, number_or
-from ..trig import POLY_SINCOS_MAX, sincos_vector
-from .base import WindModel, WindSample, dot, horizontal_unit, matvec, register, stream, tree_sum
+from ..trig import sincos
+from .base import PHASE_READS, WindModel, WindSample, dot, horizontal_unit, matvec, phase_limit, register, stream, tree_sum
 
 NAME = "turbulence"
 SPECTRA = ("von_karman", "dryden")
@@ -221,7 +221,7 @@ def sample(params: TurbulenceField, position, time) -> WindSample:
     p = params
     carried = position - p.advection * time  # Taylor: W(r, t) = U + w(r - U_a t)
     theta = dot(p.wavevector, carried) + p.phase
-    s, c = sincos_vector(theta)
+    s, c = sincos(theta)
     velocity = p.mean_velocity + tree_sum(p.amplitude * c[:, None])
     # c_n k_n^T formed at each query: as fast as reading it stored per flight (within the
     # noise, benchmarks/turbulence_cost.py), and the realization a third the size.
@@ -233,7 +233,7 @@ def sample(params: TurbulenceField, position, time) -> WindSample:
 
 _STANDARD, _ATMOSPHERE = "standard", "atmosphere"
 ALTITUDE_KEY = "atmosphere.altitude_ft"
-READS = (ALTITUDE_KEY, "simulation.duration_s", "aircraft.v_max_fts")
+READS = (ALTITUDE_KEY, *PHASE_READS)
 
 KEYS = {
     "spectrum": choice('turbulence spectrum; "von_karman" or "dryden" (MIL-F-8785C)', lambda: list(SPECTRA),
@@ -275,11 +275,10 @@ def check(table) -> list:
     if table["min_wavelength_ft"] >= table["max_wavelength_ft"]:
         problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
                          f"below max_wavelength_ft = {table['max_wavelength_ft']}"))
-    # The phases k . (r - U_a t) stay inside sincos_vector's range: a bound on the distance
-    # flown relative to the air mass, twice V_max plus the mean wind, for the whole flight.
-    reach_ft = (2.0 * table["aircraft.v_max_fts"] + table["mean_speed_fts"]) * table["simulation.duration_s"]
-    if 2.0 * np.pi / table["min_wavelength_ft"] * reach_ft + 2.0 * np.pi >= POLY_SINCOS_MAX:
-        shortest = 2.0 * np.pi * reach_ft / (POLY_SINCOS_MAX - 2.0 * np.pi)
+    # The phases k . (r - U_a t) + phi stay inside trig.sincos's range.
+    reach_ft, room = phase_limit(table, table["mean_speed_fts"])
+    if 2.0 * np.pi / table["min_wavelength_ft"] * reach_ft >= room:
+        shortest = 2.0 * np.pi * reach_ft / room
         problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
                          f"at least {shortest:.3g} ft for a {table['simulation.duration_s']:g} s flight (the phases of "
                          "shorter waves leave the range of the polynomial sine, |phase| < 2^19 pi)"))
