@@ -14,6 +14,7 @@ from uavwind.dynamics import (
     Controls,
     FlightState,
     air_velocity,
+    attitude,
     derivatives,
     ground_velocity,
     project_wind_rate,
@@ -113,7 +114,7 @@ def test_projected_wind_rates_are_components_on_air_axes(dtype):
     for _ in range(N):
         wd = rng.normal(size=3)
         psi, gam = rng.uniform(-np.pi, np.pi), rng.uniform(-1.2, 1.2)
-        r = project_wind_rate(jnp.asarray(wd, dtype), jnp.asarray(psi, dtype), jnp.asarray(gam, dtype))
+        r = project_wind_rate(jnp.asarray(wd, dtype), attitude(jnp.asarray(psi, dtype), jnp.asarray(gam, dtype)))
         sp, cp, sg, cg = np.sin(psi), np.cos(psi), np.sin(gam), np.cos(gam)
         e_v = np.array([cg * sp, cg * cp, sg])
         e_psi = np.array([cp, -sp, 0.0])

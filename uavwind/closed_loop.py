@@ -22,9 +22,8 @@ import jax.numpy as jnp
 
 from . import tracking
 from .aircraft import Aircraft, drag
-from .dynamics import Controls, FlightState, derivatives, rk4_step, wind_rates
+from .dynamics import Controls, FlightState, attitude, derivatives, rk4_step, wind_rates
 from .tracking import Command, TrackingGains
-from .trig import sincos
 from .wind.base import WindSample
 
 
@@ -67,18 +66,19 @@ def vector_field(loop: Loop, command: Command, y, t, anchor: Controls, elapsed):
     flight, _ = y
     level = loop.flight == "level"
     wind = loop.wind(flight.position, t)
-    rates = wind_rates(flight, wind)
+    angles = attitude(flight.heading, flight.flight_path)  # evaluated once per stage
+    rates = wind_rates(flight, wind, angles)
     applied, flags = tracking.controls(flight, command, rates, loop.aircraft, loop.gains, anchor, elapsed, level,
-                                       loop.unpowered)
+                                       loop.unpowered, angles)
     v = flight.airspeed
     work_rate = Work(
         applied.power,
         v * drag(loop.aircraft, v, applied.lift_coefficient),
         v * rates.along,
-        v * sincos(flight.flight_path)[0],
+        v * angles.sin_flight_path,
         wind.velocity[2],
     )
-    return (derivatives(flight, applied, wind, rates, loop.aircraft, level), work_rate), (applied, flags, wind)
+    return (derivatives(flight, applied, wind, rates, loop.aircraft, level, angles), work_rate), (applied, flags, wind)
 
 
 def _no_flags():

@@ -58,16 +58,40 @@ class WindRates(NamedTuple):
     flight_path: jnp.ndarray
 
 
-def air_velocity(state: FlightState):
+class Attitude(NamedTuple):
+    """Sines and cosines of the air-relative heading Psi and flight-path angle gamma."""
+
+    sin_heading: jnp.ndarray
+    cos_heading: jnp.ndarray
+    sin_flight_path: jnp.ndarray
+    cos_flight_path: jnp.ndarray
+
+
+def attitude(heading, flight_path) -> Attitude:
+    """The sines and cosines of ``heading`` and ``flight_path`` [rad], in one evaluation.
+
+    An RK stage reads them in a dozen places; the closed loop evaluates them once per stage
+    and passes them on (each ``attitude=None`` below evaluates them here instead).
+    """
+    heading, flight_path = jnp.broadcast_arrays(heading, flight_path)
+    s, c = sincos(jnp.stack([heading, flight_path]))
+    return Attitude(s[0], c[0], s[1], c[1])
+
+
+def _attitude_of(state: FlightState, given: Attitude | None) -> Attitude:
+    return attitude(state.heading, state.flight_path) if given is None else given
+
+
+def air_velocity(state: FlightState, attitude: Attitude | None = None):
     """Air-relative velocity V (cos g sin Psi, cos g cos Psi, sin g), Eqs. X/Y/HdotNormalized."""
-    sp, cp = sincos(state.heading)
-    sg, cg = sincos(state.flight_path)
-    return state.airspeed * jnp.stack([cg * sp, cg * cp, sg])
+    a = _attitude_of(state, attitude)
+    return state.airspeed * jnp.stack([a.cos_flight_path * a.sin_heading, a.cos_flight_path * a.cos_heading,
+                                       a.sin_flight_path])
 
 
-def ground_velocity(state: FlightState, wind: WindSample):
+def ground_velocity(state: FlightState, wind: WindSample, attitude: Attitude | None = None):
     """Inertial velocity r' = air velocity + W."""
-    return air_velocity(state) + wind.velocity
+    return air_velocity(state, attitude) + wind.velocity
 
 
 def wind_rate(wind: WindSample, velocity):
@@ -75,11 +99,10 @@ def wind_rate(wind: WindSample, velocity):
     return matvec(wind.gradient, velocity) + wind.rate
 
 
-def project_wind_rate(wind_rate_vector, heading, flight_path) -> WindRates:
+def project_wind_rate(wind_rate_vector, attitude: Attitude) -> WindRates:
     """W_V', W_Psi', W_gamma' of Eqs. WvdotNormalized, WpsidotNormalized, WgammadotNormalized."""
     wx, wy, wh = wind_rate_vector[0], wind_rate_vector[1], wind_rate_vector[2]
-    sp, cp = sincos(heading)
-    sg, cg = sincos(flight_path)
+    sp, cp, sg, cg = attitude
     return WindRates(
         along=wx * cg * sp + wy * cg * cp + wh * sg,
         heading=wx * cp - wy * sp,
@@ -87,29 +110,33 @@ def project_wind_rate(wind_rate_vector, heading, flight_path) -> WindRates:
     )
 
 
-def wind_rates(state: FlightState, wind: WindSample) -> WindRates:
+def wind_rates(state: FlightState, wind: WindSample, attitude: Attitude | None = None) -> WindRates:
     """The wind rates felt by the aircraft in ``state``."""
-    return project_wind_rate(wind_rate(wind, ground_velocity(state, wind)), state.heading, state.flight_path)
+    a = _attitude_of(state, attitude)
+    return project_wind_rate(wind_rate(wind, ground_velocity(state, wind, a)), a)
 
 
 FLIGHT_MODELS = ("3d", "level")
 
 
 def derivatives(
-    state: FlightState, controls: Controls, wind: WindSample, rates: WindRates, aircraft: Aircraft, level: bool = False
+    state: FlightState, controls: Controls, wind: WindSample, rates: WindRates, aircraft: Aircraft, level: bool = False,
+    attitude: Attitude | None = None,
 ):
     """Time derivative of ``state`` (Eqs. VdotNormalized..HdotNormalized).
 
     ``level`` (static): the paper's level-flight model, gamma' = 0 (module docstring).
+    ``attitude``: ``attitude(state.heading, state.flight_path)``, evaluated here when None.
     """
     v, g = state.airspeed, state.flight_path
+    a = _attitude_of(state, attitude)
     lift = aircraft.rho_bar * v * controls.lift_coefficient  # rho_bar V C_L = (L/mg)/V
-    sg, cg = sincos(g)
+    sg, cg = a.sin_flight_path, a.cos_flight_path
     sb, cb = sincos(controls.bank)
     v_dot = controls.power / v - drag(aircraft, v, controls.lift_coefficient) - sg - rates.along
     psi_dot = lift * sb / cg - rates.heading / (v * cg)
     gamma_dot = jnp.zeros_like(g) if level else lift * cb - cg / v + rates.flight_path / v
-    return FlightState(ground_velocity(state, wind), v_dot, psi_dot, gamma_dot)
+    return FlightState(ground_velocity(state, wind, a), v_dot, psi_dot, gamma_dot)
 
 
 _RK4_NODES = (0.0, 0.5, 0.5, 1.0)

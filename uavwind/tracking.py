@@ -39,7 +39,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from .aircraft import Aircraft, drag
-from .dynamics import Controls, FlightState, WindRates
+from .dynamics import Attitude, Controls, FlightState, WindRates
+from .dynamics import attitude as dynamics_attitude
 from .trig import arctan2, sincos
 
 
@@ -93,6 +94,7 @@ def controls(
     elapsed,
     level: bool = False,
     unpowered: bool = False,
+    attitude: Attitude | None = None,
 ):
     """The applied controls and which limits were active.
 
@@ -106,12 +108,14 @@ def controls(
         level: (static) the paper's level-flight model: C_L from Eq. CL_control literally.
         unpowered: (static) the aircraft has no power authority: the flight-path channel
             also tracks the airspeed (module docstring).
+        attitude: ``dynamics.attitude`` of the state's angles (evaluated here when None).
 
     Returns:
         ``(Controls, LimitFlags)``.
     """
     v, g = state.airspeed, state.flight_path
-    sg, cg = sincos(g)
+    a = attitude if attitude is not None else dynamics_attitude(state.heading, g)
+    sg, cg = a.sin_flight_path, a.cos_flight_path
     # Numerator and denominator of the paper's tan(mu) law.
     lateral = rates.heading - v * cg * gains.k_psi * wrap_angle(state.heading - command.heading)
     target = command.flight_path
