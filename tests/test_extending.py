@@ -184,7 +184,7 @@ def test_sweep_over_a_new_models_key_with_the_new_strategy(components, tmp_path)
     cfg = _config(wind={"model": "rotating"})
     cfg["sweep"] = {"strategies": ["reference", "upwind"], "headings_deg": [0.0, 180.0], "seeds": 2,
                     "axes": {"wind.rotating.turn_rate_deg_per_s": rates}}
-    ds = uavwind.sweep(cfg, out=tmp_path / "out", progress="quiet")
+    ds = uavwind.sweep(cfg, out=tmp_path / "out", progress="quiet", devices=1)  # one compile
     dim = "wind.rotating.turn_rate_deg_per_s"
     assert ds["mean_power"].dims == ("strategy", dim, "seed", "heading")
     assert list(ds[dim].values) == rates
