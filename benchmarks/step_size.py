@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 
 import uavwind
 from uavwind import metrics
@@ -41,12 +40,9 @@ def directory(out: Path, dt: float) -> Path:
 def run(out: Path, resume: bool) -> None:
     for dt in STEPS:
         path = directory(out, dt)
-        if resume and (path / "manifest.json").exists():
-            uavwind.sweep(REPO / "configs" / "paper.toml", {**GRID, "simulation.dt_s": dt}, out=path, resume=True,
-                          progress="lines", figures=False)
-        else:
-            uavwind.sweep(REPO / "configs" / "paper.toml", {**GRID, "simulation.dt_s": dt}, out=path, overwrite=True,
-                          progress="lines", figures=False)
+        finish = resume and (path / "manifest.json").exists()
+        uavwind.sweep(REPO / "configs" / "paper.toml", {**GRID, "simulation.dt_s": dt}, out=path, resume=finish,
+                      overwrite=not finish, progress="lines", figures=False)
 
 
 def verdict(low: float, high: float) -> str:

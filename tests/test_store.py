@@ -128,8 +128,7 @@ def test_resume_without_a_manifest_is_refused_and_deletes_nothing(reference, tmp
     out = copy_of(reference, tmp_path)
     (out / store.MANIFEST).unlink()
     before = sorted(p.relative_to(out) for p in out.rglob("*"))
-    sets = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in FAULT.items()), [])
-    assert main(["sweep", str(QUICK), "--out", str(out), "--resume", "--quiet"] + sets) == 2
+    assert main(["sweep", str(QUICK), "--out", str(out), "--resume", "--quiet"] + FAULT_SETS) == 2
     assert "no manifest.json" in capsys.readouterr().err
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
 
@@ -138,8 +137,7 @@ def test_resume_without_a_manifest_is_refused_and_deletes_nothing(reference, tmp
 def test_damaged_manifest_is_refused(reference, tmp_path, capsys, text):
     out = copy_of(reference, tmp_path)
     (out / store.MANIFEST).write_text(text)
-    sets = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in FAULT.items()), [])
-    assert main(["sweep", str(QUICK), "--out", str(out), "--resume", "--quiet"] + sets) == 2
+    assert main(["sweep", str(QUICK), "--out", str(out), "--resume", "--quiet"] + FAULT_SETS) == 2
     assert "manifest" in capsys.readouterr().err
 
 
@@ -188,10 +186,9 @@ def test_code_hash_covers_every_module_of_the_package(tmp_path, monkeypatch):
 def test_a_second_sweep_on_a_directory_in_use_is_refused(reference, tmp_path, capsys):
     out = copy_of(reference, tmp_path)
     before = manifest(out)
-    sets = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in FAULT.items()), [])
     with store.exclusive(out):  # stands for a sweep writing it
         for flag in ("--resume", "--overwrite"):
-            assert main(["sweep", str(QUICK), "--out", str(out), flag, "--quiet"] + sets) == 2
+            assert main(["sweep", str(QUICK), "--out", str(out), flag, "--quiet"] + FAULT_SETS) == 2
             assert "another uavwind sweep is writing" in capsys.readouterr().err
     assert manifest(out) == before
     ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)  # free again
@@ -218,8 +215,7 @@ def test_write_failure_stops_cleanly_and_keeps_finished_chunks(reference, tmp_pa
         return real(self, *args, **kwargs)
 
     monkeypatch.setattr(xr.Dataset, "to_zarr", failing)
-    sets = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in FAULT.items()), [])
-    rc = main(["sweep", str(QUICK), "--out", str(out), "--quiet"] + sets)
+    rc = main(["sweep", str(QUICK), "--out", str(out), "--quiet"] + FAULT_SETS)
     err = capsys.readouterr().err
     assert rc == 2 and os.strerror(code) in err and "2 chunks listed" in err and "--resume" in err
     assert listed(out) == {0, 1}
@@ -235,8 +231,7 @@ def test_write_failure_stops_cleanly_and_keeps_finished_chunks(reference, tmp_pa
 
 def test_sigkill_then_resume_is_identical_and_recomputes_only_missing_chunks(reference, tmp_path):
     out = tmp_path / "killed"
-    sets = sum((["--set", f"{k}={json.dumps(v)}"] for k, v in FAULT.items()), [])
-    cmd = [sys.executable, "-m", "uavwind", "sweep", str(QUICK), "--out", str(out)] + sets
+    cmd = [sys.executable, "-m", "uavwind", "sweep", str(QUICK), "--out", str(out)] + FAULT_SETS
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     try:
         for line in proc.stderr:  # not a terminal: one line per finished chunk
@@ -262,8 +257,6 @@ def test_sigkill_then_resume_is_identical_and_recomputes_only_missing_chunks(ref
 def _tree(path) -> dict:
     """{relative path: bytes (None for a directory)} of everything under ``path``."""
     return {p.relative_to(path).as_posix(): (None if p.is_dir() else p.read_bytes()) for p in sorted(path.rglob("*"))}
-
-
 
 
 def test_contents_tells_uavwind_files_from_the_users(tmp_path):
