@@ -68,14 +68,14 @@ class Attitude(NamedTuple):
 
 
 def attitude(heading, flight_path) -> Attitude:
-    """The sines and cosines of ``heading`` and ``flight_path`` [rad], in one evaluation.
+    """The sines and cosines of ``heading`` and ``flight_path`` [rad].
 
     An RK stage reads them in a dozen places; the closed loop evaluates them once per stage
     and passes them on (each ``attitude=None`` below evaluates them here instead).
     """
-    heading, flight_path = jnp.broadcast_arrays(heading, flight_path)
-    s, c = sincos(jnp.stack([heading, flight_path]))
-    return Attitude(s[0], c[0], s[1], c[1])
+    sin_heading, cos_heading = sincos(heading)
+    sin_flight_path, cos_flight_path = sincos(flight_path)
+    return Attitude(sin_heading, cos_heading, sin_flight_path, cos_flight_path)
 
 
 def _attitude_of(state: FlightState, given: Attitude | None) -> Attitude:

@@ -83,7 +83,8 @@ def sample(params: SinusoidalWind, position, time) -> WindSample:
     p = params
     theta_m = p.frequency * dot(p.direction_m, position) + p.phase_m + p.phase_rate * time
     theta_psi = p.frequency * dot(p.direction_psi, position) + p.phase_psi + p.phase_rate * time
-    (sin_m, sin_psi), (cos_m, cos_psi) = sincos(jnp.stack([theta_m, theta_psi]))  # one evaluation for both
+    sin_m, cos_m = sincos(theta_m)
+    sin_psi, cos_psi = sincos(theta_psi)
     magnitude = p.mean_speed * (1.0 + p.eps_m * sin_m)
     direction = p.mean_direction + p.eps_psi * sin_psi
     # Chain rule through (magnitude, direction); d(theta)/dr = omega n, d(theta)/dt = nu.
