@@ -8,13 +8,18 @@ per point, vmapped over ``batch`` points each in its own realization, as a sweep
 are; the variants are timed in turn, round after round, and each time is the median of its
 rounds (a shared machine's slow spells hit every variant alike).  Variants:
 
-* ``production``: ``wind.turbulence.sample`` (polynomial sincos, the modes' gradient
-  terms c_n k_n^T formed at each query);
-* ``libm sincos``: the same with libm's sine and cosine, held like ``trig.sincos``;
-* ``outer once per flight``: c_n k_n^T formed once per realization and read at each query;
-* ``libm, outer once``: both of the above;
+* ``production``: ``wind.turbulence.sample`` (polynomial sincos, the sums over the modes
+  as dot products: issue #16);
+* ``the same written out``: the benchmark's copy of it (checked bit for bit), which the
+  variants below change one part of;
+* ``pairwise sums``: the sums by pairwise halving with the gradient terms c_n k_n^T formed
+  per mode (issue #13's kernel);
+* ``libm sincos``, ``pairwise, libm``: those two with libm's sine and cosine, held like
+  ``trig.sincos`` (before issue #16);
 * ``no trigonometry``: production with sin and cos replaced by arithmetic (not a wind: the
   floor the rest of the kernel sets).
+Measured before (issue #13) and dropped: c_n k_n^T stored once per realization (no faster
+than forming it; the realization 2.3x the size).
 """
 
 from __future__ import annotations
@@ -33,29 +38,46 @@ from uavwind.trig import held, sincos
 # libm's sine and cosine, held once per element like trig.sincos (what it ran before issue #16).
 libm_sincos = held(lambda x: (jnp.sin(x), jnp.cos(x)), lambda primals, out, tangents: (out[1] * tangents[0], -out[0] * tangents[0]))
 from uavwind.wind import turbulence as T
-from uavwind.wind.base import WindSample, dot, matvec, tree_sum
+from uavwind.wind.base import WindSample, dot, matvec
 
 
-def kernel(trig, outer_once):
+def _pairwise(terms):
+    """The sum over the leading axis by pairwise halving, in a fixed order (what the
+    field's sums were before issue #16)."""
+    while terms.shape[0] > 1:
+        n, half = terms.shape[0], terms.shape[0] // 2
+        head = terms[:half] + terms[half:2 * half]
+        terms = head if n % 2 == 0 else jnp.concatenate([head, terms[2 * half:]])
+    return terms[0]
+
+
+def kernel(trig, sums):
+    """The field's query with sines and cosines ``trig`` and the sums over the modes
+    ``"dot"`` (production) or ``"pairwise"`` (c_n k_n^T formed, then halved)."""
     def sample(params, position, t):
-        p, stored = params
+        p = params
         carried = position - p.advection * t
         theta = dot(p.wavevector, carried) + p.phase
         s, c = trig(theta)
-        velocity = p.mean_velocity + tree_sum(p.amplitude * c[:, None])
-        outer = stored if outer_once else (p.amplitude[:, :, None] * p.wavevector[:, None, :]).reshape(-1, 9)
-        gradient = -tree_sum(outer * s[:, None]).reshape(3, 3)
+        if sums == "dot":
+            velocity = p.mean_velocity + c @ p.amplitude
+            gradient = -(p.amplitude * s[:, None]).T @ p.wavevector
+        else:
+            velocity = p.mean_velocity + _pairwise(p.amplitude * c[:, None])
+            outer = (p.amplitude[:, :, None] * p.wavevector[:, None, :]).reshape(-1, 9)
+            gradient = -_pairwise(outer * s[:, None]).reshape(3, 3)
         return WindSample(velocity, gradient, -matvec(gradient, p.advection))
 
     return sample
 
 
 VARIANTS = {
-    "production": lambda params, r, t: T.sample(params[0], r, t),
-    "libm sincos": kernel(libm_sincos, False),
-    "outer once per flight": kernel(sincos, True),
-    "libm, outer once": kernel(libm_sincos, True),
-    "no trigonometry": kernel(lambda x: (x, 1.0 - x), False),
+    "production": T.sample,
+    "the same written out": kernel(sincos, "dot"),
+    "pairwise sums": kernel(sincos, "pairwise"),
+    "libm sincos": kernel(libm_sincos, "dot"),
+    "pairwise, libm": kernel(libm_sincos, "pairwise"),
+    "no trigonometry": kernel(lambda x: (x, 1.0 - x), "dot"),
 }
 
 
@@ -70,7 +92,7 @@ def main(argv=None):
     spec = normalization.normalize(cfg).model.wind
     keys = jax.vmap(lambda i: normalization.wind_key(0, i))(jnp.arange(args.batch))
     fields = jax.jit(jax.vmap(lambda k: T.realize(spec, k)))(keys)
-    params = (fields, (fields.amplitude[..., :, None] * fields.wavevector[..., None, :]).reshape(args.batch, -1, 9))
+    params = fields
     rng = np.random.default_rng(0)
     points = jnp.asarray(rng.uniform(-200.0, 200.0, (args.batch, 3)))
     times = jnp.asarray(rng.uniform(0.0, 100.0, args.batch))
@@ -78,6 +100,9 @@ def main(argv=None):
     reference = jax.block_until_ready(calls["production"](params, points, times))
     for name, f in calls.items():
         out = jax.block_until_ready(f(params, points, times))
+        if name == "the same written out":  # the benchmark's copy is the production kernel
+            for a, b in zip(out, reference):
+                np.testing.assert_array_equal(a, b)
         if name != "no trigonometry":  # every wind variant computes the same field (to round-off)
             for a, b in zip(out, reference):
                 np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * float(jnp.max(jnp.abs(b))))

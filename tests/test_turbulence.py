@@ -315,6 +315,25 @@ def test_vmap_over_seeds_equals_a_loop_and_intensity_only_scales_the_field():
     np.testing.assert_allclose(u_sev, u_mod * 22.1 / 8.0, rtol=1e-12)
 
 
+@pytest.mark.parametrize("modes", [37, 256])
+def test_the_mode_sums_do_not_depend_on_the_batch(modes):
+    # The sums over the modes are XLA dot products: their association must be a function of
+    # the number of modes alone, or a flight's numbers would depend on its chunk's size.
+    spec = _problem({"wind.turbulence.modes": modes}).model.wind
+    fields = jax.jit(jax.vmap(lambda k: T.realize(spec, k)))(jnp.stack([wind_key(2, i) for i in range(64)]))
+    rng = np.random.default_rng(5)
+    pos, t = jnp.asarray(rng.uniform(-300.0, 300.0, (64, 3))), jnp.asarray(rng.uniform(0.0, 50.0, 64))
+    query = jax.jit(jax.vmap(T.sample))
+    full = query(fields, pos, t)
+    for n in (1, 3, 17):
+        part = query(jax.tree_util.tree_map(lambda a: a[:n], fields), pos[:n], t[:n])
+        for a, b in zip(part, full):
+            np.testing.assert_array_equal(a, b[:n])
+    single = jax.jit(T.sample)(jax.tree_util.tree_map(lambda a: a[5], fields), pos[5], t[5])
+    for a, b in zip(single, full):
+        np.testing.assert_array_equal(a, b[5])
+
+
 def test_a_realization_vmapped_over_sigma_alone_is_the_single_flights_bit_for_bit():
     # A sweep over intensity vmaps sigma while L stays one scalar: XLA then reassociated
     # (constant * sigma^2) * L into sigma^2 * (constant * L), which a single flight never does.

@@ -65,20 +65,6 @@ def ordered_sum(terms):
     return total
 
 
-def tree_sum(terms):
-    """The sum over the leading axis of ``terms`` by pairwise halving, in a fixed order.
-
-    For the many terms of a spectral field (its modes): halves added elementwise, so the
-    association is fixed by the code (not by XLA's reduction emitter, which may pick it per
-    program) and the additions vectorize across the batch.
-    """
-    while terms.shape[0] > 1:
-        n, half = terms.shape[0], terms.shape[0] // 2
-        head = terms[:half] + terms[half:2 * half]
-        terms = head if n % 2 == 0 else jnp.concatenate([head, terms[2 * half:]])
-    return terms[0]
-
-
 def dot(a, b):
     """Sum over the last axis of ``a * b`` in a fixed order."""
     return ordered_sum([a[..., j] * b[..., j] for j in range(a.shape[-1])])

@@ -27,7 +27,7 @@ field's variance per component is sigma^2 times the fraction of the spectrum the
 resolves (``resolved_fraction``; 0.99 for the defaults at 15,000 ft, von Karman).
 
 The wind, its gradient -sum_n c_n k_n^T sin(.) and its time rate -G U_a are sums over modes
-in closed form; the sums run in a fixed pairwise order (``base.tree_sum``), and the phases'
+in closed form, the sums over the modes as dot products, and the phases'
 sines and cosines are polynomials (``trig.sincos``: within 2 ulp of libm's; the query 1.4x
 faster than with libm's, benchmarks/README.md).
 
@@ -62,7 +62,7 @@ import numpy as np
 
 from ..settings import boolean, choice, integer, number, number_or
 from ..trig import sincos
-from .base import PHASE_READS, WindModel, WindSample, dot, horizontal_unit, matvec, phase_limit, register, stream, tree_sum
+from .base import PHASE_READS, WindModel, WindSample, dot, horizontal_unit, matvec, phase_limit, register, stream
 
 NAME = "turbulence"
 SPECTRA = ("von_karman", "dryden")
@@ -222,11 +222,12 @@ def sample(params: TurbulenceField, position, time) -> WindSample:
     carried = position - p.advection * time  # Taylor: W(r, t) = U + w(r - U_a t)
     theta = dot(p.wavevector, carried) + p.phase
     s, c = sincos(theta)
-    velocity = p.mean_velocity + tree_sum(p.amplitude * c[:, None])
-    # c_n k_n^T formed at each query: as fast as reading it stored per flight (within the
-    # noise, benchmarks/turbulence_cost.py), and the realization a third the size.
-    outer = (p.amplitude[:, :, None] * p.wavevector[:, None, :]).reshape(-1, 9)
-    gradient = -tree_sum(outer * s[:, None]).reshape(3, 3)
+    # The sums over the modes as dot products: XLA's dot kernel reads the modes once, where
+    # elementwise sums materialized the (modes, 9) terms of the gradient first (the query
+    # 2.4x faster, benchmarks/turbulence_cost.py).  The kernel's association depends on the
+    # number of modes only, not on the batch or the device (tests/test_turbulence.py).
+    velocity = p.mean_velocity + c @ p.amplitude
+    gradient = -(p.amplitude * s[:, None]).T @ p.wavevector
     rate = -matvec(gradient, p.advection)
     return WindSample(velocity, gradient, rate)
 
