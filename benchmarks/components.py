@@ -7,8 +7,9 @@ The batch is the bench workload's flights (reference strategy, sinusoidal wind a
 5e-2 rad/ft, 72 headings x 2 seeds; ``--batch`` of them, on one device, the share of one
 core in the two-device bench), flown 40 s so the states and the wind are a flight's.  Each
 component is jitted, vmapped over the batch, and evaluated ``repeats`` times in a
-``fori_loop`` whose carry feeds a trace of its output back into its input (so XLA can
-neither hoist nor drop it); its time is the median over ``rounds`` interleaved rounds, in
+``fori_loop`` whose carry feeds a trace of its output back into its inputs but the flight's
+parameters (so XLA can neither hoist nor drop it; what depends on the parameters alone it
+may hoist, as it may out of a flight's step loop); its time is the median over ``rounds`` interleaved rounds, in
 ns per trajectory, i.e. per evaluation of one flight.  A flight step is one RK4 step = 4
 stages; a stage is the wind sample, the attitude's sines and cosines, the wind rates, the
 tracking laws, the derivatives and the work rates (``closed_loop.vector_field``).
@@ -27,25 +28,28 @@ import uavwind
 from uavwind import bench, closed_loop, dynamics, flight, montecarlo, tracking
 
 
-def _nudge(tree, out):
-    """``tree`` with 1e-300 x (a sum of ``out``'s leaves) added to its first float leaf: a
-    data dependence XLA cannot fold, of no numerical effect."""
+def _nudge(args, out):
+    """``args`` with 1e-300 x (a sum of ``out``'s leaves) added to every float leaf: a data
+    dependence XLA cannot fold or hoist, of no numerical effect."""
     trace = sum(jnp.sum(leaf).astype(jnp.float64) for leaf in jax.tree_util.tree_leaves(out)
                 if jnp.issubdtype(leaf.dtype, jnp.floating))
-    leaves, treedef = jax.tree_util.tree_flatten(tree)
-    i = next(k for k, leaf in enumerate(leaves) if jnp.issubdtype(leaf.dtype, jnp.floating))
-    leaves[i] = leaves[i] + (1e-300 * trace).astype(leaves[i].dtype)
-    return jax.tree_util.tree_unflatten(treedef, leaves)
+    return jax.tree_util.tree_map(
+        lambda leaf: leaf + (1e-300 * trace).astype(leaf.dtype) if jnp.issubdtype(leaf.dtype, jnp.floating) else leaf,
+        args)
 
 
-def _repeated(fn, repeats):
-    """``fn(*args)`` vmapped, then evaluated ``repeats`` times with its output fed back."""
+def _repeated(fn, repeats, fixed):
+    """``fn(*args)`` vmapped, then evaluated ``repeats`` times with its output fed back into
+    every argument but those at positions ``fixed`` (the flight's parameters, which are
+    constant in a flight's step loop too, so XLA may hoist what depends on them alone)."""
     batched = jax.vmap(fn)
 
     @jax.jit
     def run(args):
         def body(_, a):
-            return (_nudge(a[0], batched(*a)),) + tuple(a[1:])
+            fed = _nudge(tuple(x for i, x in enumerate(a) if i not in fixed), batched(*a))
+            it = iter(fed)
+            return tuple(x if i in fixed else next(it) for i, x in enumerate(a))
 
         return jax.lax.fori_loop(0, repeats, body, args)
 
@@ -126,9 +130,13 @@ def components(plan, batch: int):
         # state is the reference's: () for both).
         return flight.guide(st, model, guided, dt, key)
 
+    def nothing(st, model, tt):
+        return st.flight.airspeed
+
     w = jax.jit(jax.vmap(wind))(models, states.flight.position, t)
     applied = states.actuators
     return {
+        "the loop alone (feeding back the state and time)": (nothing, (states, models, t)),
         "wind sample (sinusoid)": (wind, (models, states.flight.position, t)),
         "attitude (sin, cos of heading, flight path)": (attitude, (states.flight,)),
         "wind rates (incl. attitude)": (rates, (states.flight, w)),
@@ -151,7 +159,8 @@ def main(argv=None):
     uavwind.setup(devices=1)
     plan = bench._workload(False, **{"simulation.dtype": args.dtype, "simulation.duration_s": 40.0})
     parts = components(plan, args.batch)
-    calls = {name: (_repeated(fn, args.repeats), a) for name, (fn, a) in parts.items()}
+    calls = {name: (_repeated(fn, args.repeats, {i for i, x in enumerate(a) if isinstance(x, flight.Model)}), a)
+             for name, (fn, a) in parts.items()}
     for run, a in calls.values():
         jax.block_until_ready(run(a))
     spent = {name: [] for name in calls}

@@ -57,6 +57,10 @@ def _hold(fn):
         if not any(in_batched):
             return fn(*args), jax.tree_util.tree_map(lambda _: False, jax.eval_shape(fn, *args))
         per_element = jax.vmap(fn, in_axes=tuple(0 if b else None for b in in_batched), axis_size=axis_size)
+        if jax.default_backend() != "cpu":
+            # The hold works around XLA:CPU's fusion; a GPU's conditional would read its
+            # predicate back to the host at every evaluation.  The same values either way.
+            return per_element(*args), jax.tree_util.tree_map(lambda _: True, jax.eval_shape(per_element, *args))
         # The predicate reads a batched argument: one XLA cannot fold (x == x), and either
         # branch is the same function.
         first = jnp.ravel(next(a for a, b in zip(args, in_batched) if b))
