@@ -74,6 +74,11 @@ def test_bench_table_fills_every_cell_and_shows_the_targets_as_one_table(quick, 
     assert len(rows) == len(r["targets"])
     paper = next(row for row in rows if "paper.toml" in row)
     assert "50" in paper and "<= 10" in paper and "MISSED by 5.0x" in paper
+    # A near miss reads as a percentage, not "by 1.0x".
+    near = bench.table({**r, "targets": {"production_over_numpy": {**r["targets"]["production_over_numpy"],
+                                                                  "measured": 9.72, "met": False, "factor": 10 / 9.72,
+                                                                  "applies": True}}})
+    assert "MISSED by 2.9 %" in near
     numpy_row = next(row for row in rows if "NumPy" in row)
     assert ("n/a at batch 96" in numpy_row) == quick
     # The wind-query rates at 64, 256 and 1,024 modes, with the cost per mode they imply.

@@ -238,11 +238,17 @@ def _compile_times(plan):
 
     One compile per device (each runs its own single-device program), one after the other
     as a sweep does."""
+    from jax.experimental.compilation_cache import compilation_cache
+
     _, calls = montecarlo.device_calls(plan, plan.chunks[0])
     old = jax.config.jax_compilation_cache_dir
     times = {}
     with tempfile.TemporaryDirectory() as cache:
+        # JAX opens its cache once: without a reset it keeps the directory it opened first
+        # (the "cold" compile then hits the user's cache, and later compiles write to a
+        # deleted temporary directory).
         jax.config.update("jax_compilation_cache_dir", cache)
+        compilation_cache.reset_cache()
         try:
             for name in ("cold", "warm"):
                 jax.clear_caches()
@@ -252,6 +258,7 @@ def _compile_times(plan):
                 times[name] = time.perf_counter() - start
         finally:
             jax.config.update("jax_compilation_cache_dir", old)
+            compilation_cache.reset_cache()
     return times
 
 
@@ -284,7 +291,7 @@ def bench(quick: bool = False) -> dict:
     _say(f"NumPy baseline, {updates} intervals: {t_np:.1f} s")
     out["throughput_numpy"] = plan.trajectories * updates * plan.problem.schedule.steps_per_update / t_np
     check = _workload(True, **{"simulation.duration_s": 40.0})
-    _, rc = _timed_chunk(check)
+    _, rc = _timed_chunk(check, label="production float64, the NumPy agreement check's flights")
     per = rc["mean_power"].reshape(len(STRATEGIES), -1)
     out["numpy_max_rel_diff_mean_power"] = float(max(np.max(np.abs(run_numpy(check, s) - per[s].ravel()) / np.abs(per[s].ravel())) for s in range(len(STRATEGIES))))
     _say("NumPy agreement checked")
@@ -431,7 +438,9 @@ def table(r: dict) -> str:
     goals = []
     for name, t in r.get("targets", {}).items():
         text, sense = _TARGET_TEXT.get(name, (name, ""))
-        verdict = "met" if t["met"] else f"MISSED by {t['factor']:.1f}x"
+        # A near miss as a percentage ("by 1.0x" would read as met).
+        verdict = "met" if t["met"] else (f"MISSED by {t['factor']:.1f}x" if t["factor"] >= 1.1
+                                          else f"MISSED by {100 * (t['factor'] - 1):.1f} %")
         if not t.get("applies", True):
             verdict = f"n/a at batch {t['batch']} (applies from 1000)"
         goals.append((text, f"{t['measured']:.3g}", f"{sense} {t['target']:g}".strip(), verdict))
