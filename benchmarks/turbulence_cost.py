@@ -35,10 +35,11 @@ import uavwind
 from uavwind import config, normalization
 from uavwind.trig import held, sincos
 
-# libm's sine and cosine, held once per element like trig.sincos (what it ran before issue #16).
-libm_sincos = held(lambda x: (jnp.sin(x), jnp.cos(x)), lambda primals, out, tangents: (out[1] * tangents[0], -out[0] * tangents[0]))
 from uavwind.wind import turbulence as T
 from uavwind.wind.base import WindSample, dot, matvec
+
+# libm's sine and cosine, held once per element like trig.sincos (what it ran before issue #16).
+libm_sincos = held(lambda x: (jnp.sin(x), jnp.cos(x)), lambda primals, out, tangents: (out[1] * tangents[0], -out[0] * tangents[0]))
 
 
 def _pairwise(terms):
@@ -60,8 +61,8 @@ def kernel(trig, sums):
         theta = dot(p.wavevector, carried) + p.phase
         s, c = trig(theta)
         if sums == "dot":
-            velocity = p.mean_velocity + c @ p.amplitude
-            gradient = -(p.amplitude * s[:, None]).T @ p.wavevector
+            velocity = p.mean_velocity + jnp.matmul(c, p.amplitude, precision=jax.lax.Precision.HIGHEST)
+            gradient = -jnp.matmul((p.amplitude * s[:, None]).T, p.wavevector, precision=jax.lax.Precision.HIGHEST)
         else:
             velocity = p.mean_velocity + _pairwise(p.amplitude * c[:, None])
             outer = (p.amplitude[:, :, None] * p.wavevector[:, None, :]).reshape(-1, 9)

@@ -250,14 +250,14 @@ def main(argv=None):
              f"(resumed) run on the results directory, which may have shared the machine with other work "
              f"(`benchmarks/README.md` has throughput measured alone); versions {cfg['versions']}.", "",
              *(["**This is a reduced grid, not the paper's.** `paper.toml` (72 headings x 25 frequencies x "
-                "8 seeds x 6 strategies x 1200 s) is about 5e9 trajectory-steps, some 37 minutes at the "
-                "throughput measured here; the reduced grid keeps the paper's physics (1200 s at 50 Hz, "
+                "8 seeds x 6 strategies x 1200 s) is about 5e9 trajectory-steps, some 20 minutes here "
+                "(`benchmarks/README.md`); the reduced grid keeps the paper's physics (1200 s at 50 Hz, "
                 "4 s updates, every strategy) and thins only the grid.", ""] if overrides else []),
              "The flights' sines, cosines and arctangents are the float64 polynomials of `uavwind/trig.py` "
              "(issue #16, within 2 ulp of libm's); a section kept from another script (Realistic wind, 3-D, "
              "Planning) says when it was computed with libm's instead.  The chaotic closed loop amplifies "
-             "such last-bit differences; on this grid the change moved no verdict (`benchmarks/README.md`, "
-             "issue #16).", "",
+             "such last-bit differences; on the full paper grid (both flight models) the change moved no "
+             "verdict (`benchmarks/README.md`, issue #16).", "",
              "Benefits are against the reference strategy flown through the same wind (NOTES 4.iv), "
              "mean over seeds with a 95 % Student-t interval. Two measures: the paper's mean power "
              "(1/t_f) int P dt, and the energy-corrected mean power, which charges a flight for "

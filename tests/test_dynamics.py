@@ -125,6 +125,24 @@ def test_projected_wind_rates_are_components_on_air_axes(dtype):
         assert float(jnp.linalg.norm(jnp.stack(list(r)))) == pytest.approx(np.linalg.norm(wd), rel=10 * rtol(dtype))
 
 
+def test_an_attitude_passed_in_is_the_one_evaluated_here():
+    """The closed loop evaluates the attitude once per stage and passes it on: every
+    function gives the same bits with it as when it evaluates its own."""
+    rng = np.random.default_rng(3)
+    a = loose_aircraft(dtype=jnp.float64)
+    for _ in range(3):
+        state = _random_state(rng, jnp.float64)
+        controls = _random_controls(rng, jnp.float64)
+        w = wind.get("linear").sample(random_linear_wind(rng, jnp.float64), state.position, 0.5)
+        att = attitude(state.heading, state.flight_path)
+        np.testing.assert_array_equal(air_velocity(state, att), air_velocity(state))
+        for x, y in zip(wind_rates(state, w, att), wind_rates(state, w)):
+            np.testing.assert_array_equal(x, y)
+        rates = wind_rates(state, w)
+        for x, y in zip(derivatives(state, controls, w, rates, a, attitude=att), derivatives(state, controls, w, rates, a)):
+            np.testing.assert_array_equal(x, y)
+
+
 def test_air_and_ground_velocity():
     s = FlightState(jnp.zeros(3), jnp.asarray(0.5), jnp.asarray(np.pi / 2), jnp.asarray(0.0))
     np.testing.assert_allclose(np.asarray(air_velocity(s)), [0.5, 0.0, 0.0], atol=1e-16)  # due east

@@ -149,7 +149,8 @@ def test_polynomial_sincos_is_nan_beyond_its_range():
 
 def test_polynomial_arctan2_is_within_an_ulp_of_libm_in_every_quadrant():
     """|y/x| over 12 decades about 1 (the five ranges of the reduction and their edges),
-    both signs of each; the special values of e_atan2.c (signed zeros, infinities)."""
+    both signs of each; magnitudes up to the largest float; the special values of e_atan2.c
+    (signed zeros, infinities)."""
     rng = np.random.default_rng(1)
     n = 400_000
     ratio = 10.0 ** rng.uniform(-6.0, 6.0, n)
@@ -159,6 +160,12 @@ def test_polynomial_arctan2_is_within_an_ulp_of_libm_in_every_quadrant():
     y = rng.choice([-1.0, 1.0], n) * ratio * np.abs(x)
     a = np.asarray(jax.jit(jax.vmap(arctan2))(jnp.asarray(y), jnp.asarray(x)))
     assert _ulps(a, np.arctan2(y, x)).max() <= 1
+    # The whole finite range: magnitudes from 1e-300 to the largest float (where the
+    # reduction's 2|x| + |y| would overflow without the scaling).
+    big = np.array([np.finfo(float).max, 1e308, 9e307, 1e300, 1e-300])
+    ys, xs = (v.ravel() for v in np.meshgrid(np.concatenate([big, -big, big * 0.6]), np.concatenate([big, -big])))
+    a = np.asarray(jax.jit(jax.vmap(arctan2))(jnp.asarray(ys), jnp.asarray(xs)))
+    assert _ulps(a, np.arctan2(ys, xs)).max() <= 1
     special = np.array([0.0, -0.0, 1.0, -1.0, np.inf, -np.inf])
     ys, xs = (v.ravel() for v in np.meshgrid(special, special))
     both_infinite = np.isinf(ys) & np.isinf(xs)

@@ -366,3 +366,15 @@ def test_phases_beyond_the_polynomial_sines_range_are_refused(section, key, refu
         load(_config(section, **{key: refused}))
     assert f"[{section}] {key}" in str(e.value) and "2^19 pi" in str(e.value) and "1200 s flight" in str(e.value)
     assert load(_config(section, **{key: accepted}))[section][key] == accepted
+    # A table the config does not fly (inherited, or left beside another model) bounds nothing.
+    model = section.rpartition(".")[2]
+    unflown = {"extends": str(BASE), "wind": {"model": "uniform", model: {key: refused}}}
+    assert load(unflown)[section][key] == refused
+
+
+def test_a_phase_rate_beyond_the_range_is_refused_by_its_own_name():
+    # nu t alone: 2^19 pi rad in 1200 s is 1.4e3 rad/s.
+    with pytest.raises(ConfigError) as e:
+        load(_config("wind.sinusoidal", phase_rate_rad_per_s=2e3))
+    assert "[wind.sinusoidal] phase_rate_rad_per_s" in str(e.value) and "2^19 pi" in str(e.value)
+    assert load(_config("wind.sinusoidal", phase_rate_rad_per_s=1e2))["wind.sinusoidal"]["phase_rate_rad_per_s"] == 1e2

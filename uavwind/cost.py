@@ -161,8 +161,8 @@ KEPT_PER_MACHINE = 8  # measurements kept per machine key (the newest ones, of d
 
 def wind_class(plan) -> str:
     """What a measurement's wind field costs per step, in words: the model and the size of
-    its parameters (a 1,024-mode turbulence query costs some 20x a 64-mode one, and a flight
-    in 256 modes some 18x one in the sinusoid, benchmarks/README.md: one is no estimate of
+    its parameters (a 1,024-mode turbulence query costs some 18x a 64-mode one, and a flight
+    in 256 modes some 36x one in the sinusoid, benchmarks/README.md: one is no estimate of
     another)."""
     import jax
     import numpy as np

@@ -40,7 +40,6 @@ import jax.numpy as jnp
 
 from .aircraft import Aircraft, drag
 from .dynamics import Attitude, Controls, FlightState, WindRates
-from .dynamics import attitude as dynamics_attitude
 from .trig import arctan2, sincos
 
 
@@ -114,8 +113,7 @@ def controls(
         ``(Controls, LimitFlags)``.
     """
     v, g = state.airspeed, state.flight_path
-    a = attitude if attitude is not None else dynamics_attitude(state.heading, g)
-    sg, cg = a.sin_flight_path, a.cos_flight_path
+    sg, cg = sincos(g) if attitude is None else (attitude.sin_flight_path, attitude.cos_flight_path)
     # Numerator and denominator of the paper's tan(mu) law.
     lateral = rates.heading - v * cg * gains.k_psi * wrap_angle(state.heading - command.heading)
     target = command.flight_path

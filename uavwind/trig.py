@@ -135,8 +135,8 @@ def _sincos_kernels(x):
 # The kernels are held on their own: XLA's loop fusion computes each output of a held
 # evaluation in its own fusion, so sin x and cos x (each of which needs both kernels)
 # evaluated together doubled the kernels' code and work; held, each kernel is computed once
-# and the quadrant's selections read them (the compiled bench chunk: 39,251 instructions
-# with one hold, against 19,636 with libm's calls).
+# and the quadrant's selections read them (the compiled bench chunk: 35,248 instructions,
+# against 39,251 with (sin, cos) held as one and 19,636 with libm's calls).
 _held_kernels = _hold(_sincos_kernels)
 
 
@@ -188,6 +188,10 @@ _PI_LO = 1.2246467991473531772e-16
 def _arctan2_poly(y, x):
     """arctan2(y, x) of float64 arguments (module docstring)."""
     ax, ay = jnp.abs(x), jnp.abs(y)
+    # Near the top of the float range the reductions' 2|x| + |y| etc. would overflow: scale
+    # both by a power of two (exact; a ratio below 2^-1000 stays one that rounds atan to t).
+    big = jnp.maximum(ax, ay) > 2.0**1000
+    ax, ay = jnp.where(big, ax * 2.0**-8, ax), jnp.where(big, ay * 2.0**-8, ay)
     # s_atan.c's ranges of t = |y| / |x|: [0, 7/16), [7/16, 11/16), [11/16, 19/16),
     # [19/16, 39/16), beyond; each reduced to |t'| <= 7/16 about its centre c (0, 1/2, 1,
     # 3/2, inf) by t' = (t - c) / (1 + c t), written in |y| and |x| (one division).

@@ -19,6 +19,7 @@ names a model: the config, the normalization and the sweep find it in ``WIND_MOD
 
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, NamedTuple
@@ -121,19 +122,24 @@ class WindModel:
 WIND_MODELS: Registry[WindModel] = Registry("wind model")
 
 # The settings a phase check reads (a model lists them in its ``reads``).
-PHASE_READS = ("simulation.duration_s", "aircraft.v_max_fts")
+PHASE_READS = ("simulation.duration_s", "aircraft.v_max_fts", "wind.model")
 
 
-def phase_limit(table, wind_fts: float = 0.0) -> tuple[float, float]:
+def phase_limit(table, name: str, wind_fts: float = 0.0) -> tuple[float, float]:
     """``(reach_ft, room)`` for a model's phase check: a bound on the distance a flight gets
     from its start relative to a field moving at up to ``wind_fts`` (twice V_max plus the
     wind, for the whole flight), and the largest phase ``trig.sincos`` reduces accurately
     less one turn.  A model whose phases are k s + ..., |s| <= reach_ft, refuses k reach_ft
-    above ``room`` (beyond, the sines are NaN)."""
+    above ``room`` (beyond, the sines are NaN).  ``name``: the model's; a model the config
+    does not fly (a table inherited from the config it extends) has no phase to bound, and
+    its room is infinite."""
     from ..trig import POLY_SINCOS_MAX
 
     reach_ft = (2.0 * table["aircraft.v_max_fts"] + abs(wind_fts)) * table["simulation.duration_s"]
-    return reach_ft, POLY_SINCOS_MAX - 2.0 * 3.141592653589793
+    flown = table["wind.model"]
+    if name not in (flown if isinstance(flown, (list, tuple)) else [flown]):
+        return reach_ft, math.inf
+    return reach_ft, POLY_SINCOS_MAX - 2.0 * math.pi
 
 
 def register(model: WindModel) -> WindModel:

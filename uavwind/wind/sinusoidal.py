@@ -123,8 +123,13 @@ def check(table) -> list:
     lo, hi = table["mean_speed_fts"]
     if not 0 <= lo <= hi:
         return [("mean_speed_fts", [lo, hi], "[low, high] with 0 <= low <= high")]
-    reach_ft, room = phase_limit(table, hi * (1.0 + table["eps_m"]))
-    room -= abs(table["phase_rate_rad_per_s"]) * table["simulation.duration_s"]
+    reach_ft, room = phase_limit(table, "sinusoidal", hi * (1.0 + table["eps_m"]))
+    drift = abs(table["phase_rate_rad_per_s"]) * table["simulation.duration_s"]
+    if drift >= room:
+        return [("phase_rate_rad_per_s", table["phase_rate_rad_per_s"], f"at most {room / table['simulation.duration_s']:.3g} "
+                 f"rad/s in magnitude for a {table['simulation.duration_s']:g} s flight (the phase nu t leaves the range of "
+                 "the polynomial sine, |phase| < 2^19 pi)")]
+    room -= drift
     omega = table["frequency_rad_per_ft"]
     if omega * reach_ft >= room:
         return [("frequency_rad_per_ft", omega, f"at most {max(room, 0.0) / reach_ft:.3g} rad/ft for a "

@@ -28,7 +28,7 @@ resolves (``resolved_fraction``; 0.99 for the defaults at 15,000 ft, von Karman)
 
 The wind, its gradient -sum_n c_n k_n^T sin(.) and its time rate -G U_a are sums over modes
 in closed form, the sums over the modes as dot products, and the phases'
-sines and cosines are polynomials (``trig.sincos``: within 2 ulp of libm's; the query 1.4x
+sines and cosines are polynomials (``trig.sincos``: within 2 ulp of libm's; the query 2.1x
 faster than with libm's, benchmarks/README.md).
 
 Intensity and length scale (``standard_turbulence``), h the height above ground [ft]:
@@ -224,10 +224,11 @@ def sample(params: TurbulenceField, position, time) -> WindSample:
     s, c = sincos(theta)
     # The sums over the modes as dot products: XLA's dot kernel reads the modes once, where
     # elementwise sums materialized the (modes, 9) terms of the gradient first (the query
-    # 2.4x faster, benchmarks/turbulence_cost.py).  The kernel's association depends on the
+    # 3.1x faster, benchmarks/turbulence_cost.py).  The kernel's association depends on the
     # number of modes only, not on the batch or the device (tests/test_turbulence.py).
-    velocity = p.mean_velocity + c @ p.amplitude
-    gradient = -(p.amplitude * s[:, None]).T @ p.wavevector
+    # HIGHEST: on a GPU the default float32 matmul would round to TF32 (no effect on the CPU).
+    velocity = p.mean_velocity + jnp.matmul(c, p.amplitude, precision=jax.lax.Precision.HIGHEST)
+    gradient = -jnp.matmul((p.amplitude * s[:, None]).T, p.wavevector, precision=jax.lax.Precision.HIGHEST)
     rate = -matvec(gradient, p.advection)
     return WindSample(velocity, gradient, rate)
 
@@ -277,7 +278,7 @@ def check(table) -> list:
         problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
                          f"below max_wavelength_ft = {table['max_wavelength_ft']}"))
     # The phases k . (r - U_a t) + phi stay inside trig.sincos's range.
-    reach_ft, room = phase_limit(table, table["mean_speed_fts"])
+    reach_ft, room = phase_limit(table, NAME, table["mean_speed_fts"])
     if 2.0 * np.pi / table["min_wavelength_ft"] * reach_ft >= room:
         shortest = 2.0 * np.pi * reach_ft / room
         problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
