@@ -23,7 +23,7 @@ import numpy as np
 from scipy import stats
 
 import uavwind
-from uavwind import bench, metrics
+from uavwind import bench, metrics, store
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from realistic_wind import ci, code_hash_of, parser, pct, run, write_section  # noqa: E402
@@ -280,10 +280,8 @@ def section_lines(runs, one_step, cost) -> list[str]:
              "Issue #15: `horizon` plans its commands over a horizon by jax.grad through a rollout of the closed loop "
              "the simulation flies, on the energy-corrected power, with a prediction of the wind from its own "
              "measurements; `clairvoyant` is the same planner flown in the true field (a bound, not flyable). "
-             "Design and the measurements behind its choices: `uavwind/guidance/horizon.py`. The sweeps ran on code "
-             "(hashes below) that differs from the final code of the issue by docstrings, `uavwind bench` and this "
-             "script only; three of their flights (horizon at 2.0e-3 and 4.1e-2 rad/ft, the clairvoyant at 3.7e-3) "
-             "flown again by the final code are bit-identical in both measures.", ""]
+             "Design and the measurements behind its choices: `uavwind/guidance/horizon.py`. The sweeps' code "
+             f"hashes are below (the code writing this section: {store.code_hash()[:12]}).", ""]
     paper, _ = paper_lines(runs["paper"], runs["paper_clairvoyant"], one_step)
     return lines + paper + shear_lines(runs["shear"]) + turbulence_lines(runs["turbulence"]) + glider_lines(runs["glider"]) + cost
 

@@ -92,9 +92,7 @@ def turbulence_lines(ds) -> list[str]:
              f"{ds.sizes['heading']} headings, {cfg['simulation']['duration_s']:g} s flights at "
              f"{1 / cfg['simulation']['dt_s']:g} Hz; wall time {ds.attrs['wall_time_s']:.0f} s on {ds.attrs.get('devices', '?')} "
              f"CPU devices (shared with other work); versions {ds.attrs['versions']}; code hash "
-             f"{code_hash_of(ds)[:12]} (the code writing this section: {store.code_hash()[:12]}; a seed-0 subset, 2 "
-             "headings, every strategy and intensity, rerun by the final code of issue #13 was bit-identical in every "
-             "variable).", ""]
+             f"{code_hash_of(ds)[:12]} (the code writing this section: {store.code_hash()[:12]}).", ""]
     stats = {m: metrics.seed_statistics(metrics.benefit(ds, m)) for m, _ in MEASURES}
     for measure, title in MEASURES:
         st = stats[measure]

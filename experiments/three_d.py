@@ -21,7 +21,7 @@ import numpy as np
 from scipy import stats
 
 import uavwind
-from uavwind import metrics
+from uavwind import metrics, store
 from uavwind.aircraft import v_min
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -189,9 +189,7 @@ def section_lines(runs) -> list[str]:
              "### Sinusoidal vertical gust: benefit against wavelength", "",
              f"`configs/vertical_gust.toml`: W_h = {g['amplitude_fts'][2]:g} ft/s x sin(2 pi s / d + phi) along the "
              f"front (north), phi random per seed, the ScanEagle-like UAV. " + header(gust, f"{gust.sizes['gust_length']} wavelengths")
-             + " The sweeps ran on code (hashes above) that differs from the final code of issue #14 by renames and "
-               "imports only; a subset of this grid (every strategy, 2 wavelengths, seed 0, 2 headings) rerun by the "
-               "final code is bit-identical in every variable.", ""]
+             + f" (The code writing this section: {store.code_hash()[:12]}.)", ""]
     lines += benefit_lines(gust, "gust_length", lambda v: f"{v:g} ft")
     lines += descent_lines(gust)
     lines += ["### Turbulence: benefit against intensity, 2-D and 3-D", "",
