@@ -62,22 +62,11 @@ def components(plan, batch: int):
     comps, dt = plan.components[0], prob.schedule.dt  # the reference strategy's flight
     guided = plan.components[plan.strategies.index("airspeed+heading")]
     # The first ``batch`` trajectories of the reference strategy, their parameters as the
-    # sweep builds them (montecarlo._trajectories).
+    # sweep builds them.
     indices = montecarlo._chunk_indices(plan, plan.chunks[0]).reshape(len(plan.strategies), -1, len(plan.dims))[0, :batch]
-    leaf_ids = [sorted(a.leaves) for a in plan.axes]
-    base = jax.tree_util.tree_leaves(prob.model)
-    treedef = jax.tree_util.tree_structure(prob.model)
-
-    def model_at(idx):
-        leaves = list(base)
-        axis_index = list(idx[1:-2]) + [idx[-1]]
-        for a, ids in enumerate(leaf_ids):
-            for leaf in ids:
-                leaves[leaf] = plan.axes[a].leaves[leaf][axis_index[a]]
-        return jax.tree_util.tree_unflatten(treedef, leaves)
-
+    leaf_ids, axis_leaves = montecarlo.axis_arrays(plan)
     idx = jnp.asarray(indices)
-    models = jax.vmap(model_at)(idx)
+    models = jax.vmap(lambda i: montecarlo.trajectory_model(prob.model, axis_leaves, leaf_ids, i))(idx)
     keys = jax.vmap(lambda i: montecarlo.wind_key(prob.base_seed, i[-2]))(idx)
 
     @jax.jit

@@ -110,18 +110,18 @@ def test_vmapped_evaluation_is_a_conditional():
         assert "conditional(" in optimized
 
 
-
 def test_off_the_cpu_the_evaluation_is_not_held(monkeypatch):
     """On a GPU a conditional reads its predicate back to the host: no hold there, and the
     same values (traced as if the default backend were a GPU; run here on the CPU)."""
     grid = jnp.linspace(-40.0, 40.0, 33)
     held_s, held_c = jax.jit(jax.vmap(sincos))(grid)
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    plain = jax.jit(jax.vmap(lambda a: sincos(a)[0] * 1.0 + 0.0 * sincos(a)[1]))  # a new trace
+    plain = jax.jit(jax.vmap(lambda a: sincos(a)))  # a new function: traced again, as if on a GPU
     assert "conditional(" not in plain.lower(grid).compile().as_text()
-    s, c = jax.jit(jax.vmap(lambda a: tuple(sincos(a))))(grid)
+    s, c = plain(grid)
     np.testing.assert_array_equal(s, held_s)
     np.testing.assert_array_equal(c, held_c)
+
 
 @pytest.mark.parametrize("extent, ulps", [(1.0, 1), (1e3, 1), (2.0**19 * np.pi, 2)])
 def test_polynomial_sincos_is_within_an_ulp_or_two_of_libm(extent, ulps):

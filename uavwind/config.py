@@ -353,10 +353,13 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
         if STRATEGIES.get(name).commands_flight_path and s["flight"] == "level":
             problems.append(("simulation", "flight", s["flight"],
                              f'"3d" for strategy {name!r}, which commands the flight-path angle (the level model holds gamma at 0)'))
+    # The cross-key checks of the components the config flies (a table inherited beside
+    # another model, e.g. turbulence.toml's [wind.sinusoidal], is not flown and not checked).
     for kind, registry in _component_registries().items():
-        for name, component in registry.items():
+        for name in component_names(data, kind):
             section = f"{kind}.{name}"
-            if section in data:
+            if name in registry and section in data:
+                component = registry.get(name)
                 problems += [(section, k, v, allowed) for k, v, allowed in component.check(component_table(data, kind, component))]
     return problems
 

@@ -195,6 +195,25 @@ def _chunk_indices(p: Plan, chunk: Chunk) -> np.ndarray:
     return np.array(list(itertools.product(*ranges)), dtype=np.int32).reshape(-1, len(p.dims))
 
 
+def axis_arrays(p: Plan) -> tuple[tuple, tuple]:
+    """``(leaf_ids, axis_leaves)``: per axis, the ids of the parameter leaves it changes and
+    their stacked values (one row per axis value)."""
+    leaf_ids = tuple(tuple(sorted(a.leaves)) for a in p.axes)
+    return leaf_ids, tuple(tuple(a.leaves[i] for i in ids) for a, ids in zip(p.axes, leaf_ids))
+
+
+def trajectory_model(base_model, axis_leaves, leaf_ids, idx):
+    """The parameters of the trajectory at grid index ``idx`` = (strategy, axes..., seed,
+    heading): the base pytree with its axes' leaves substituted (the axes are the ``[sweep]
+    axes`` then the headings)."""
+    leaves = jax.tree_util.tree_leaves(base_model)
+    axis_index = list(idx[1:-2]) + [idx[-1]]
+    for a, ids in enumerate(leaf_ids):
+        for j, leaf in enumerate(ids):
+            leaves[leaf] = axis_leaves[a][j][axis_index[a]]
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(base_model), leaves)
+
+
 def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, components, schedule):
     """Summaries of the trajectories at grid ``indices`` (S, M, len(dims)), strategy s in row s.
 
@@ -202,17 +221,8 @@ def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, compone
     compiled program): a per-trajectory ``lax.switch`` would evaluate every strategy at every
     update, and its 6-way select made results depend on the batch size.
     """
-    treedef = jax.tree_util.tree_structure(base_model)
-    base_leaves = jax.tree_util.tree_leaves(base_model)
-
     def one(idx, flight):
-        leaves = list(base_leaves)
-        # idx = (strategy, axes..., seed, heading); the axes are (axes..., heading).
-        axis_index = list(idx[1:-2]) + [idx[-1]]
-        for a, ids in enumerate(leaf_ids):
-            for j, leaf in enumerate(ids):
-                leaves[leaf] = axis_leaves[a][j][axis_index[a]]
-        model = jax.tree_util.tree_unflatten(treedef, leaves)
+        model = trajectory_model(base_model, axis_leaves, leaf_ids, idx)
         # The strategies' states differ in structure and are not results: dropped, so the
         # strategies' summaries stack.
         return run(model, wind_key(base_seed, idx[-2]), flight, schedule)._replace(strategy_state=())
@@ -281,8 +291,7 @@ def device_calls(p: Plan, chunk: Chunk, n_devices: int | None = None):
     pad = (-m) % len(devs)
     if pad:
         indices = np.concatenate([indices, np.repeat(indices[:, -1:], pad, axis=1)], axis=1)
-    leaf_ids = tuple(tuple(sorted(a.leaves)) for a in p.axes)
-    axis_leaves = tuple(tuple(a.leaves[i] for i in ids) for a, ids in zip(p.axes, leaf_ids))
+    leaf_ids, axis_leaves = axis_arrays(p)
     prob = p.problem
 
     def call(device, part, compile_only=False):

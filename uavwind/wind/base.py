@@ -122,23 +122,18 @@ class WindModel:
 WIND_MODELS: Registry[WindModel] = Registry("wind model")
 
 # The settings a phase check reads (a model lists them in its ``reads``).
-PHASE_READS = ("simulation.duration_s", "aircraft.v_max_fts", "wind.model")
+PHASE_READS = ("simulation.duration_s", "aircraft.v_max_fts")
 
 
-def phase_limit(table, name: str, wind_fts: float = 0.0) -> tuple[float, float]:
+def phase_limit(table, wind_fts: float = 0.0) -> tuple[float, float]:
     """``(reach_ft, room)`` for a model's phase check: a bound on the distance a flight gets
     from its start relative to a field moving at up to ``wind_fts`` (twice V_max plus the
     wind, for the whole flight), and the largest phase ``trig.sincos`` reduces accurately
     less one turn.  A model whose phases are k s + ..., |s| <= reach_ft, refuses k reach_ft
-    above ``room`` (beyond, the sines are NaN).  ``name``: the model's; a model the config
-    does not fly (a table inherited from the config it extends) has no phase to bound, and
-    its room is infinite."""
+    above ``room`` (beyond, the sines are NaN)."""
     from ..trig import POLY_SINCOS_MAX
 
     reach_ft = (2.0 * table["aircraft.v_max_fts"] + abs(wind_fts)) * table["simulation.duration_s"]
-    flown = table["wind.model"]
-    if name not in (flown if isinstance(flown, (list, tuple)) else [flown]):
-        return reach_ft, math.inf
     return reach_ft, POLY_SINCOS_MAX - 2.0 * math.pi
 
 

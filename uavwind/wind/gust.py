@@ -121,7 +121,7 @@ KEYS = {
 def check(table) -> list:
     """The phases pi s / d and 2 pi s / d + phi stay inside ``trig.sincos``'s range for the
     whole flight (s = n . r - s_0)."""
-    reach_ft, room = phase_limit(table, NAME, math.hypot(*table["amplitude_fts"]))
+    reach_ft, room = phase_limit(table, math.hypot(*table["amplitude_fts"]))
     d = table["length_ft"]
     if 2.0 * math.pi * (reach_ft + abs(table["start_ft"])) / d >= room:
         return [("length_ft", d, f"at least {2.0 * math.pi * (reach_ft + abs(table['start_ft'])) / room:.3g} ft for a "

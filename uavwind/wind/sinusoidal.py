@@ -123,7 +123,7 @@ def check(table) -> list:
     lo, hi = table["mean_speed_fts"]
     if not 0 <= lo <= hi:
         return [("mean_speed_fts", [lo, hi], "[low, high] with 0 <= low <= high")]
-    reach_ft, room = phase_limit(table, "sinusoidal", hi * (1.0 + table["eps_m"]))
+    reach_ft, room = phase_limit(table, hi * (1.0 + table["eps_m"]))
     drift = abs(table["phase_rate_rad_per_s"]) * table["simulation.duration_s"]
     if drift >= room:
         return [("phase_rate_rad_per_s", table["phase_rate_rad_per_s"], f"at most {room / table['simulation.duration_s']:.3g} "

@@ -278,7 +278,7 @@ def check(table) -> list:
         problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
                          f"below max_wavelength_ft = {table['max_wavelength_ft']}"))
     # The phases k . (r - U_a t) + phi stay inside trig.sincos's range.
-    reach_ft, room = phase_limit(table, NAME, table["mean_speed_fts"])
+    reach_ft, room = phase_limit(table, table["mean_speed_fts"])
     if 2.0 * np.pi / table["min_wavelength_ft"] * reach_ft >= room:
         shortest = 2.0 * np.pi * reach_ft / room
         problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
