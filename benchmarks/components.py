@@ -25,7 +25,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import uavwind
-from uavwind import bench, closed_loop, dynamics, flight, montecarlo, tracking
+from benchmarks import bench
+from uavwind.model import closed_loop, dynamics, tracking
+from uavwind.simulation import flight
+from uavwind.sweep import grid as montecarlo
 
 
 def _nudge(args, out):

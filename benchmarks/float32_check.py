@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import uavwind
-from uavwind import metrics
+from uavwind.results import metrics
 
 QUICK = Path(__file__).resolve().parent.parent / "configs" / "quick.toml"
 

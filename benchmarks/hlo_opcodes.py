@@ -10,7 +10,9 @@ import collections
 import re
 
 import uavwind
-from uavwind import config, montecarlo
+from uavwind import config
+from uavwind.sweep import executor
+from uavwind.sweep import grid as montecarlo
 
 uavwind.setup()
 plan = montecarlo.plan(config.load(config.CONFIG_DIR / "quick.toml", {
@@ -19,7 +21,7 @@ plan = montecarlo.plan(config.load(config.CONFIG_DIR / "quick.toml", {
     "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-4, 1e-3],
     "sweep.values_per_chunk": 2, "sweep.seeds": 1, "simulation.duration_s": 100.0,
 }))
-_, calls = montecarlo.device_calls(plan, plan.chunks[0], 1)
+_, calls = executor.device_calls(plan, plan.chunks[0], 1)
 text = calls[0][1](compile_only=True).as_text()
 ops = collections.Counter(m.group(1) for m in re.finditer(r"= \S+ (\w[\w-]*)\(", text))
 print("instructions", sum(ops.values()))

@@ -18,9 +18,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-
 import uavwind
-from uavwind import metrics
+from uavwind.results import metrics
 
 REPO = Path(__file__).resolve().parent.parent
 STEPS = (0.04, 0.02, 0.01)

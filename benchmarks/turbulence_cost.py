@@ -32,11 +32,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import uavwind
-from uavwind import config, normalization
+from uavwind import config
+from uavwind.numerics import dot, matvec
+from uavwind.simulation import problem
 from uavwind.trig import held, sincos
-
 from uavwind.wind import turbulence as T
-from uavwind.wind.base import WindSample, dot, matvec
+from uavwind.wind.base import WindSample
 
 # libm's sine and cosine, held once per element like trig.sincos (what it ran before issue #16).
 libm_sincos = held(lambda x: (jnp.sin(x), jnp.cos(x)), lambda primals, out, tangents: (out[1] * tangents[0], -out[0] * tangents[0]))
@@ -90,8 +91,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     uavwind.setup(devices=1)
     cfg = config.load(config.CONFIG_DIR / "turbulence.toml", {"wind.turbulence.modes": args.modes})
-    spec = normalization.normalize(cfg).model.wind
-    keys = jax.vmap(lambda i: normalization.wind_key(0, i))(jnp.arange(args.batch))
+    spec = problem.normalize(cfg).model.wind
+    keys = jax.vmap(lambda i: problem.wind_key(0, i))(jnp.arange(args.batch))
     fields = jax.jit(jax.vmap(lambda k: T.realize(spec, k)))(keys)
     params = fields
     rng = np.random.default_rng(0)

@@ -23,7 +23,8 @@ import numpy as np
 from scipy import stats
 
 import uavwind
-from uavwind import bench, metrics, store
+from benchmarks import bench
+from uavwind.results import metrics, provenance
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from realistic_wind import ci, code_hash_of, parser, pct, run, write_section  # noqa: E402
@@ -281,7 +282,7 @@ def section_lines(runs, one_step, cost) -> list[str]:
              "the simulation flies, on the energy-corrected power, with a prediction of the wind from its own "
              "measurements; `clairvoyant` is the same planner flown in the true field (a bound, not flyable). "
              "Design and the measurements behind its choices: `uavwind/guidance/horizon.py`. The sweeps' code "
-             f"hashes are below (the code writing this section: {store.code_hash()[:12]}).", ""]
+             f"hashes are below (the code writing this section: {provenance.code_hash()[:12]}).", ""]
     paper, _ = paper_lines(runs["paper"], runs["paper_clairvoyant"], one_step)
     return lines + paper + shear_lines(runs["shear"]) + turbulence_lines(runs["turbulence"]) + glider_lines(runs["glider"]) + cost
 

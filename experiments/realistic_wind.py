@@ -23,9 +23,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import uavwind
-from uavwind import metrics, montecarlo, plots, store
-from uavwind.aircraft import v_ref
-from uavwind.variables import key_metadata
+from uavwind.model.aircraft import v_ref
+from uavwind.results import metrics, plots, provenance, store
+from uavwind.results.variables import key_metadata
+from uavwind.sweep import grid as montecarlo
 from uavwind.wind import turbulence as T
 
 HERE = Path(__file__).resolve().parent
@@ -61,7 +62,7 @@ def run(config: str, out: Path, resume: bool, overrides=None):
     if resume and manifest.exists():
         cfg = uavwind.config.load(path, overrides or {})
         written = json.loads(manifest.read_text())
-        same = written.get("config_hash") == store.config_hash(cfg.to_dict())
+        same = written.get("config_hash") == provenance.config_hash(cfg.to_dict())
         if same and len(written.get("chunks", {})) == len(montecarlo.plan(cfg).chunks):
             return uavwind.open_sweep(out)
     exists = manifest.exists()
@@ -93,7 +94,7 @@ def turbulence_lines(ds) -> list[str]:
              f"{ds.sizes['heading']} headings, {cfg['simulation']['duration_s']:g} s flights at "
              f"{1 / cfg['simulation']['dt_s']:g} Hz; wall time {ds.attrs['wall_time_s']:.0f} s on {ds.attrs.get('devices', '?')} "
              f"CPU devices (shared with other work); versions {ds.attrs['versions']}; code hash "
-             f"{code_hash_of(ds)[:12]} (the code writing this section: {store.code_hash()[:12]}).", ""]
+             f"{code_hash_of(ds)[:12]} (the code writing this section: {provenance.code_hash()[:12]}).", ""]
     stats = {m: metrics.seed_statistics(metrics.benefit(ds, m)) for m, _ in MEASURES}
     for measure, title in MEASURES:
         st = stats[measure]

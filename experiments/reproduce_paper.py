@@ -23,9 +23,9 @@ import numpy as np
 from scipy import stats
 
 import uavwind
-from uavwind import metrics, plots
-from uavwind.config import parse_assignment
-from uavwind.store import MANIFEST
+from uavwind.config.files import parse_assignment
+from uavwind.results import metrics, plots
+from uavwind.results.store import MANIFEST
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent

@@ -21,8 +21,8 @@ import numpy as np
 from scipy import stats
 
 import uavwind
-from uavwind import metrics, store
-from uavwind.aircraft import v_min
+from uavwind.model.aircraft import v_min
+from uavwind.results import metrics, provenance
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from realistic_wind import ci, code_hash_of, parser, pct, run, write_section  # noqa: E402
@@ -189,7 +189,7 @@ def section_lines(runs) -> list[str]:
              "### Sinusoidal vertical gust: benefit against wavelength", "",
              f"`configs/vertical_gust.toml`: W_h = {g['amplitude_fts'][2]:g} ft/s x sin(2 pi s / d + phi) along the "
              f"front (north), phi random per seed, the ScanEagle-like UAV. " + header(gust, f"{gust.sizes['gust_length']} wavelengths")
-             + f" (The code writing this section: {store.code_hash()[:12]}.)", ""]
+             + f" (The code writing this section: {provenance.code_hash()[:12]}.)", ""]
     lines += benefit_lines(gust, "gust_length", lambda v: f"{v:g} ft")
     lines += descent_lines(gust)
     lines += ["### Turbulence: benefit against intensity, 2-D and 3-D", "",

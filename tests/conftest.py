@@ -23,9 +23,9 @@ import pytest
 
 import uavwind
 from uavwind import api
-from uavwind.aircraft import Aircraft
 from uavwind.guidance.base import GuidanceEvents, Stateless, Strategy
-from uavwind.tracking import Command
+from uavwind.model.aircraft import Aircraft
+from uavwind.model.tracking import Command
 
 uavwind.setup()  # float64 and the XLA flags, before any test makes an array
 
@@ -98,7 +98,7 @@ def run_cached(strategy, config: str, overrides: dict | None = None, record: boo
 def throughput_record(tmp_path_factory):
     """The sweeps of the suite record their throughput here, not in the user's cache
     (``cost.record_path``): a test's tiny grid would mislead the next real estimate."""
-    from uavwind import cost
+    from uavwind.sweep import cost
 
     path = tmp_path_factory.mktemp("cache") / cost.RECORD
     with pytest.MonkeyPatch.context() as mp:

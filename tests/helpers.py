@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import xarray as xr
-
-from uavwind import store
-
 from conftest import CONFIGS
+
+from uavwind.results import store
 
 QUICK = CONFIGS / "quick.toml"
 # 4 chunks of 2 strategies x 2 seeds x 12 headings, 200 s flights: about a second each.
@@ -41,7 +40,7 @@ def assert_refused(config, override: dict, key: str, capsys):
 
     import uavwind
     from uavwind import cli
-    from uavwind.config import ConfigError
+    from uavwind.errors import ConfigError
 
     with pytest.raises(ConfigError, match=key):
         uavwind.load(str(config), override)

@@ -6,7 +6,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import (
     CD0,
     CL_MAX,
@@ -17,7 +16,8 @@ from conftest import (
     loose_aircraft,
     rtol,
 )
-from uavwind import aircraft as ac
+
+from uavwind.model import aircraft as ac
 
 
 def _cast(a, dtype):

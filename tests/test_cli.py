@@ -6,8 +6,8 @@ import json
 import math
 
 import pytest
-
 from conftest import CONFIGS, V_N_FTS, closed_form_level_power, closed_form_v_ref
+
 from uavwind import cli
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -125,7 +125,7 @@ def test_bad_seed_index_exits_2(capsys):
 @pytest.mark.parametrize("seed_index", [-1, 1.5, True, "2"])
 def test_api_seed_index_must_be_a_non_negative_integer(seed_index):
     from uavwind import api
-    from uavwind.config import ConfigError
+    from uavwind.errors import ConfigError
 
     with pytest.raises(ConfigError, match="seed_index"):
         api.simulate(CONFIGS / "nowind.toml", seed_index=seed_index)

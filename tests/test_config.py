@@ -8,10 +8,13 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import CONFIGS, REPO
+
 from uavwind import cli, config
-from uavwind.config import ConfigError, load, parse_assignment, schema
+from uavwind.config.files import parse_assignment
+from uavwind.config.schema import schema
+from uavwind.config.validation import load
+from uavwind.errors import ConfigError
 
 BASE = CONFIGS / "scaneagle.toml"
 
@@ -140,7 +143,7 @@ def test_directory_unreadable_or_binary_config_is_one_message(tmp_path, capsys, 
     def denied(path, *args, **kwargs):  # a file of another user (chmod does not bind root, who runs CI)
         raise PermissionError(13, "Permission denied", str(path))
 
-    monkeypatch.setattr(config, "open", denied, raising=False)
+    monkeypatch.setattr(config.files, "open", denied, raising=False)
     rc, out, err = _run_cli(capsys, unreadable)
     assert rc == 2 and "locked.toml" in err and "cannot read" in err and "Permission denied" in err
 

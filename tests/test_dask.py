@@ -15,10 +15,11 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from uavwind import api, backends  # noqa: E402
-
 from conftest import CONFIGS  # noqa: E402
 from helpers import FAULT, assert_identical  # noqa: E402
+
+from uavwind import api
+from uavwind.sweep import backends
 
 QUICK = CONFIGS / "quick.toml"
 

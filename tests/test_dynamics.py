@@ -7,10 +7,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import (
+    DTYPES,
+    assert_close_scaled,
+    loose_aircraft,
+    random_linear_wind,
+    rtol,
+)
 
-from conftest import DTYPES, assert_close_scaled, loose_aircraft, random_linear_wind, rtol
 from uavwind import wind
-from uavwind.dynamics import (
+from uavwind.model.dynamics import (
     Controls,
     FlightState,
     air_velocity,
@@ -22,7 +28,7 @@ from uavwind.dynamics import (
     wind_rate,
     wind_rates,
 )
-from uavwind.normalization import wind_key
+from uavwind.simulation.problem import wind_key
 from uavwind.wind import SinusoidalSpec
 
 N = 24

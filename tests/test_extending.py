@@ -24,13 +24,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import CONFIGS, REPO
 
 import uavwind
-from uavwind import api, config, guidance, sensors, settings, wind
+from uavwind import api, config, guidance, settings, wind
 from uavwind.guidance import GuidanceEvents, Strategy
-from uavwind.normalization import wind_key
-
-from conftest import CONFIGS, REPO
+from uavwind.model import sensors
+from uavwind.simulation.problem import wind_key
 
 BASE = {"extends": str(CONFIGS / "scaneagle.toml"), "simulation": {"duration_s": 100.0}}
 SPEED_FTS = 15.0

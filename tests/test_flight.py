@@ -10,20 +10,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import (
     CD0,
     G_FTS2,
     K_INDUCED,
     V_N_FTS,
+    bang_strategy,
     closed_form_level_power,
     closed_form_v_ref,
-    bang_strategy,
     run_cached,
     simulate_cached,
 )
-from uavwind import api, flight
-from uavwind.aircraft import trim_power
+
+from uavwind import api
+from uavwind.model.aircraft import trim_power
+from uavwind.simulation import flight
 from uavwind.wind import LinearWind
 
 T_SCALE_S = V_N_FTS / G_FTS2

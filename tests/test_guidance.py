@@ -21,9 +21,9 @@ import pytest
 
 import uavwind
 from uavwind import cli
-from uavwind.aircraft import v_min, v_ref
 from uavwind.guidance import LevelWind, derivatives, projected_power
 from uavwind.guidance.check import check_hessian
+from uavwind.model.aircraft import v_min, v_ref
 
 CONFIG = "configs/scaneagle.toml"
 

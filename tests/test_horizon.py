@@ -15,17 +15,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import uavwind
-from uavwind import api, flight, guidance
-from uavwind.guidance import GuidanceEvents, Strategy
-from uavwind.tracking import Command
-from uavwind.guidance.horizon import HorizonState
-from uavwind.normalization import wind_key
-from uavwind.wind import WindSample
-
 from conftest import CONFIGS
 from helpers import assert_refused
+
+import uavwind
+from uavwind import api, guidance
+from uavwind.guidance import GuidanceEvents, Strategy
+from uavwind.guidance.horizon import HorizonState
+from uavwind.model.tracking import Command
+from uavwind.simulation import flight
+from uavwind.simulation.problem import wind_key
+from uavwind.wind import WindSample
 
 PAPER = CONFIGS / "paper.toml"
 SHEAR = CONFIGS / "shear.toml"

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import G_FTS2, V_N_FTS, WEIGHT_LB, WING_AREA_FT2, isa_density_si
-from uavwind.normalization import Scales, isa_density
+
+from uavwind.model.normalization import Scales, isa_density
 
 SC = Scales(speed_fts=V_N_FTS, weight_lb=WEIGHT_LB)
 
@@ -146,7 +146,7 @@ def test_normalized_sinusoidal_spec(CONFIGS):
 
 def test_initial_state(CONFIGS):
     from uavwind import api
-    from uavwind.aircraft import v_ref
+    from uavwind.model.aircraft import v_ref
 
     p = api.problem(str(CONFIGS / "nowind.toml"), simulation={"heading_deg": 135.0, "initial_airspeed_offset_fts": 3.0})
     s = p.model.initial

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uavwind import bench
+from benchmarks import bench
+from uavwind.sweep import executor
 
 
 @pytest.fixture(scope="module")
@@ -21,17 +22,16 @@ def small_plan():
 
 @pytest.mark.parametrize("strategy_index", [0, 1, 2])
 def test_numpy_baseline_agrees_with_production(small_plan, strategy_index):
-    from uavwind import montecarlo
 
     # One device (one compile; a trajectory's numbers do not depend on the device count).
-    prod = montecarlo.run_chunk(small_plan, small_plan.chunks[0], 1)["mean_power"]
+    prod = executor.run_chunk(small_plan, small_plan.chunks[0], 1)["mean_power"]
     prod = prod.reshape(len(small_plan.strategies), -1)[strategy_index]
     base = bench.run_numpy(small_plan, strategy_index)
     assert base.shape == prod.shape and np.all(np.isfinite(base))
     np.testing.assert_allclose(base, prod, rtol=1e-9)
     # and the strategies really differ, so agreement is not agreement of three copies of one flight
     if strategy_index:
-        ref = montecarlo.run_chunk(small_plan, small_plan.chunks[0], 1)["mean_power"].reshape(3, -1)[0]
+        ref = executor.run_chunk(small_plan, small_plan.chunks[0], 1)["mean_power"].reshape(3, -1)[0]
         assert np.max(np.abs(base - ref) / ref) > 1e-4
 
 

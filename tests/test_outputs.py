@@ -14,12 +14,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import CONFIGS
 
 import uavwind
-from uavwind import config, dataset, metrics, montecarlo, plots
-from uavwind.variables import key_metadata
-
-from conftest import CONFIGS
+from uavwind import config
+from uavwind.results import dataset, metrics, plots
+from uavwind.results.variables import key_metadata
+from uavwind.sweep import grid as montecarlo
 
 PACKAGE = Path(uavwind.__file__).resolve().parent
 WORDED = {"aircraft.power_rate_frac_per_s": "1/s"}  # documented as "fraction of power_max per second"

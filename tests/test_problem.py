@@ -13,17 +13,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import CONFIGS
 
 import uavwind
-from uavwind.flight import reference_command
 from uavwind.guidance import OneStepProblem
 from uavwind.guidance.base import GuidanceContext
 from uavwind.guidance.strategies import newton_step
-from uavwind.sensors import Measurement
+from uavwind.model.dynamics import FlightState
+from uavwind.model.sensors import Measurement
+from uavwind.simulation.flight import reference_command
 from uavwind.wind import WindSample
-from uavwind.dynamics import FlightState
-
-from conftest import CONFIGS
 
 
 @pytest.fixture(scope="module")

@@ -17,14 +17,15 @@ import sys
 
 import jax
 import pytest
-
-import uavwind
-from uavwind import api, backends, runtime, store
-from uavwind.cli import main
-from uavwind.results import versions
-
 from conftest import CONFIGS, REPO
 from helpers import FAULT, FAULT_SETS, QUICK, manifest
+
+import uavwind
+from uavwind import api, runtime
+from uavwind.cli import main
+from uavwind.results import store
+from uavwind.runtime import versions
+from uavwind.sweep import backends
 
 CORES = os.cpu_count() or 1
 NOWIND = str(CONFIGS / "nowind.toml")

@@ -20,13 +20,12 @@ import time
 import numpy as np
 import pytest
 import xarray as xr
-
-from uavwind import api, open_sweep, store
-from uavwind.cli import main
-from uavwind.results import SWEEP_STORE
-
-
 from helpers import CHUNKS, FAULT, FAULT_SETS, QUICK, assert_identical, manifest  # noqa: F401  (shared with test_dask, test_runtime)
+
+from uavwind import api, errors, open_sweep
+from uavwind.cli import main
+from uavwind.results import provenance, store
+from uavwind.results.simulation import SWEEP_STORE
 
 
 def listed(path) -> set[int]:
@@ -51,7 +50,7 @@ def test_manifest_lists_every_chunk_with_checksums(reference):
     ds, out = reference
     m = manifest(out)
     assert listed(out) == set(range(CHUNKS)) and len(m["layout"]) == CHUNKS
-    assert m["config_hash"] == store.config_hash(m["config"]) and m["code_hash"] == store.code_hash()
+    assert m["config_hash"] == provenance.config_hash(m["config"]) and m["code_hash"] == provenance.code_hash()
     for files in m["chunks"].values():
         assert len(files) == len(ds.data_vars)
         for f, h in files.items():
@@ -155,32 +154,32 @@ def test_resume_with_another_config_names_the_differing_keys(reference, tmp_path
 def test_resume_across_a_change_of_the_simulation_code_is_refused(reference, tmp_path, monkeypatch):
     out = copy_of(reference, tmp_path)
     monkeypatch.setattr(store, "code_hash", lambda: "0" * 64)
-    with pytest.raises(store.OutputError, match="changed simulation code"):
+    with pytest.raises(errors.OutputError, match="changed simulation code"):
         api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
 
 
 def test_code_hash_covers_every_module_of_the_package(tmp_path, monkeypatch):
     """A change to any module, or a new one, changes the hash: no list of modules to keep."""
     copy = tmp_path / "uavwind"
-    shutil.copytree(store.PACKAGE_ROOT, copy, ignore=shutil.ignore_patterns("__pycache__", "configs"))
-    here = store.code_hash()
+    shutil.copytree(provenance.PACKAGE_ROOT, copy, ignore=shutil.ignore_patterns("__pycache__", "configs"))
+    here = provenance.code_hash()
     monkeypatch.setattr(store, "PACKAGE_ROOT", copy)
-    assert store.code_hash() == here  # the same sources by the same relative paths
+    assert provenance.code_hash() == here  # the same sources by the same relative paths
     sources = sorted(copy.rglob("*.py"))
     assert {"plots.py", "variables.py", "guidance/base.py", "wind/sinusoidal.py"} <= {f.relative_to(copy).as_posix() for f in sources}
     seen = {here}
     for f in sources:
         text = f.read_text()
         f.write_text(text + "# changed\n")
-        seen.add(store.code_hash())
+        seen.add(provenance.code_hash())
         f.write_text(text)
     assert len(seen) == len(sources) + 1
-    assert store.code_hash() == here
+    assert provenance.code_hash() == here
     (copy / "wind" / "new_model.py").write_text("X = 1\n")
-    with_new = store.code_hash()
+    with_new = provenance.code_hash()
     assert with_new not in seen
     (copy / "notes.txt").write_text("not source")
-    assert store.code_hash() == with_new  # the Python sources only
+    assert provenance.code_hash() == with_new  # the Python sources only
 
 
 def test_a_second_sweep_on_a_directory_in_use_is_refused(reference, tmp_path, capsys):
@@ -196,7 +195,7 @@ def test_a_second_sweep_on_a_directory_in_use_is_refused(reference, tmp_path, ca
 
 
 def test_overwrite_and_resume_are_exclusive(tmp_path):
-    with pytest.raises(store.OutputError, match="choose one"):
+    with pytest.raises(errors.OutputError, match="choose one"):
         api.sweep(QUICK, FAULT, out=tmp_path / "x", resume=True, overwrite=True, progress="quiet")
 
 
@@ -407,8 +406,8 @@ def test_resume_compares_values_not_their_spelling(reference, tmp_path):
     assert manifest(out)["config"]["simulation"]["duration_s"] == 200.0
     ds = api.sweep(QUICK, {**FAULT, "simulation.duration_s": 200}, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == []
-    assert store.config_hash({"a": {"b": 200}}) == store.config_hash({"a": {"b": 200.0}})
-    assert store.config_hash({"a": {"b": True}}) != store.config_hash({"a": {"b": 1.0}})
+    assert provenance.config_hash({"a": {"b": 200}}) == provenance.config_hash({"a": {"b": 200.0}})
+    assert provenance.config_hash({"a": {"b": True}}) != provenance.config_hash({"a": {"b": 1.0}})
 
 
 def test_ctrl_c_in_the_run_loop_prints_the_resume_command_and_exits_130(reference, tmp_path, monkeypatch, capsys):
@@ -464,7 +463,9 @@ def test_sigint_during_compile_exits_at_once_with_one_line(reference, tmp_path):
 
 def _unfinished(tmp_path):
     """A results directory as a sweep leaves it before its first commit (no simulation)."""
-    from uavwind import config, dataset, montecarlo
+    from uavwind import config
+    from uavwind.results import dataset
+    from uavwind.sweep import grid as montecarlo
 
     # a frequency axis drawn on a log scale (max / min >= 100), where an empty panel used to fail
     log_axis = {"sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-4, 1e-3, 1e-2, 1e-1]}
@@ -484,8 +485,8 @@ def test_plot_of_a_sweep_without_a_finished_chunk_exits_2(tmp_path, capsys):
 
 def test_figures_of_a_sweep_in_which_every_flight_went_nonfinite(tmp_path, capsys):
     """Every chunk finished, every value missing (each flight non-finite): every figure is drawn."""
-    from uavwind import dataset
-    from uavwind.results import TRAJECTORY_NPZ
+    from uavwind.results import dataset
+    from uavwind.results.simulation import TRAJECTORY_NPZ
 
     plan, out, s = _unfinished(tmp_path)
     template = dataset.sweep_template(plan)  # every variable at its fill value
@@ -507,8 +508,8 @@ def test_figures_of_a_sweep_in_which_every_flight_went_nonfinite(tmp_path, capsy
 
 def test_dataset_config_is_available_parsed(tmp_path):
     import uavwind
-    from uavwind import dataset
-    from uavwind.results import versions
+    from uavwind.results import dataset
+    from uavwind.runtime import versions
 
     plan, out, _ = _unfinished(tmp_path)
     for ds in (dataset.sweep_template(plan), open_sweep(out)):

@@ -21,12 +21,12 @@ import pytest
 
 import uavwind
 from uavwind import cli
-from uavwind.aircraft import v_min, v_ref
-from uavwind.dynamics import FlightState
-from uavwind.flight import reference_command
 from uavwind.guidance import STRATEGIES, LevelWind, projected_power
 from uavwind.guidance.base import GuidanceContext
-from uavwind.sensors import Measurement
+from uavwind.model.aircraft import v_min, v_ref
+from uavwind.model.dynamics import FlightState
+from uavwind.model.sensors import Measurement
+from uavwind.simulation.flight import reference_command
 from uavwind.wind.base import WindSample
 
 CONFIG = "configs/scaneagle.toml"

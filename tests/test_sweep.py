@@ -13,13 +13,15 @@ import math
 import numpy as np
 import pytest
 import xarray as xr
-
-from uavwind import api, config, metrics, montecarlo, open_sweep
-from uavwind.cli import main
-from uavwind.results import SUMMARY_CSV
-from uavwind.variables import VARIABLES
-
 from conftest import CONFIGS
+
+from uavwind import api, config, open_sweep
+from uavwind.cli import main
+from uavwind.results import metrics
+from uavwind.results.simulation import SUMMARY_CSV
+from uavwind.results.variables import VARIABLES
+from uavwind.sweep import executor
+from uavwind.sweep import grid as montecarlo
 
 QUICK = CONFIGS / "quick.toml"
 SMALL = {
@@ -90,7 +92,7 @@ def test_devices_option_is_validated(capsys):
 
 
 def test_more_devices_than_the_process_has_are_refused(tmp_path, capsys):
-    n = len(montecarlo.devices())
+    n = len(executor.devices())
     out = tmp_path / "out"
     assert main(["sweep", str(QUICK), "--out", str(out), "--devices", str(n + 1), "--quiet"]) == 2
     err = capsys.readouterr().err
@@ -154,7 +156,7 @@ def test_run_chunk_the_stored_dataset_and_the_table_have_the_same_variables(smal
     back = open_sweep(out)
     plan = montecarlo.plan(config.load(QUICK, SMALL))
     chunk = plan.chunks[1]
-    arrays = montecarlo.run_chunk(plan, chunk)
+    arrays = executor.run_chunk(plan, chunk)
     assert set(arrays) == set(back.data_vars) == set(VARIABLES)
     region = {d: slice(*chunk.slices[d]) for d in chunk.slices}
     for name, v in VARIABLES.items():
@@ -309,7 +311,7 @@ def _sets(overrides):
 @pytest.fixture
 def fresh_record(tmp_path, monkeypatch):
     """An empty throughput record (``cost.record_path``) for this test alone."""
-    from uavwind import cost
+    from uavwind.sweep import cost
 
     path = tmp_path / "cache" / cost.RECORD
     monkeypatch.setattr(cost, "record_path", lambda: path)
@@ -365,9 +367,9 @@ def test_sweep_of_a_config_without_its_own_sweep_table_names_the_default_grid(tm
 def test_sweep_prints_its_cost_before_the_first_compile_and_records_its_throughput(small_sweep, capsys, monkeypatch, fresh_record):
     import sys
 
-    from uavwind import cost
+    from uavwind.sweep import cost
 
-    compile_calls = montecarlo._executable
+    compile_calls = executor._executable
 
     def marked(*args, **kwargs):
         print("COMPILE", file=sys.stderr)
@@ -378,7 +380,7 @@ def test_sweep_prints_its_cost_before_the_first_compile_and_records_its_throughp
     err = capsys.readouterr().err
     assert "work: 16 flights" in err and err.index("work: 16 flights") < err.index("compiling") < err.index("COMPILE")
     # 2 chunks computed: the second measures the throughput, recorded per chunk size (8 flights).
-    (entry,) = json_load(fresh_record)[cost.machine_key(len(montecarlo.devices()), "float64")]
+    (entry,) = json_load(fresh_record)[cost.machine_key(len(executor.devices()), "float64")]
     assert entry["chunk_flights"] == 8 and entry["rate"] > 0 and entry["compile_s"] >= 0
     # The next estimate of a grid with comparable chunks starts from it.
     est = api.estimate(QUICK, SMALL)
@@ -394,9 +396,9 @@ def json_load(path):
 
 def test_estimate_uses_only_comparable_measurements_and_a_resumed_directory_first(fresh_record):
     import uavwind
-    from uavwind import cost
+    from uavwind.sweep import cost
 
-    key = cost.machine_key(len(montecarlo.devices()), "float64")
+    key = cost.machine_key(len(executor.devices()), "float64")
     wind = cost.wind_class(montecarlo.plan(config.load(QUICK, COST)))
     assert wind == "sinusoidal wind, 6 parameters"
     chunk_flights = 3 * 2 * 2 * 4  # strategies x (frequencies per chunk) x seeds x headings

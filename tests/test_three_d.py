@@ -14,21 +14,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import CONFIGS
+from helpers import assert_refused
 
 import uavwind
-from uavwind.aircraft import drag, reference_flight_path, v_ref
-from uavwind.dynamics import FlightState
-from uavwind.flight import reference_command
 from uavwind.guidance import OneStepProblem, get
 from uavwind.guidance.base import GuidanceContext
 from uavwind.guidance.projected_power import LevelWind, projected_power
 from uavwind.guidance.projected_power_3d import derivatives_3d, projected_power_3d
 from uavwind.guidance.second_order import derivatives
-from uavwind.sensors import Measurement
+from uavwind.model.aircraft import drag, reference_flight_path, v_ref
+from uavwind.model.dynamics import FlightState
+from uavwind.model.sensors import Measurement
+from uavwind.simulation.flight import reference_command
 from uavwind.wind import WindSample
-
-from conftest import CONFIGS
-from helpers import assert_refused
 
 GLIDER = str(CONFIGS / "glider.toml")
 

@@ -8,27 +8,33 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import (
     DTYPES,
     G_FTS2,
+    GAMMA_STEP,
+    HEADING_STEP,
     V_N_FTS,
     assert_close_scaled,
+    bang_strategy,
     closed_form_v_ref,
     loose_aircraft,
     random_linear_wind,
     rtol,
-    GAMMA_STEP,
-    HEADING_STEP,
-    bang_strategy,
     run_cached,
     simulate_cached,
     step_strategy,
 )
+
 from uavwind import wind
-from uavwind.aircraft import Aircraft
-from uavwind.dynamics import Controls, FlightState, derivatives, rk4_step, wind_rates
-from uavwind.tracking import Command, TrackingGains, controls, wrap_angle
+from uavwind.model.aircraft import Aircraft
+from uavwind.model.dynamics import (
+    Controls,
+    FlightState,
+    derivatives,
+    rk4_step,
+    wind_rates,
+)
+from uavwind.model.tracking import Command, TrackingGains, controls, wrap_angle
 
 T_SCALE_S = V_N_FTS / G_FTS2  # NOTES 1: V_n / g
 K = 2.0  # NOTES 2: K_V = K_Psi = K_gamma = 2 per normalized time

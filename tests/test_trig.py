@@ -9,10 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import DTYPES
 
 from uavwind.trig import POLY_SINCOS_MAX, arctan2, sincos
-
-from conftest import DTYPES
 
 
 def _ulps(got, want):

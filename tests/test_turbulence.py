@@ -15,20 +15,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from uavwind import api, config, montecarlo, normalization, wind
-from uavwind.cli import main
-from uavwind.config import ConfigError
-from uavwind.normalization import Scales, wind_key
-from uavwind.wind import turbulence as T
-
 from conftest import CONFIGS
+
+from uavwind import api, config, wind
+from uavwind.cli import main
+from uavwind.errors import ConfigError
+from uavwind.model.normalization import Scales
+from uavwind.simulation import problem
+from uavwind.simulation.problem import wind_key
+from uavwind.sweep import grid as montecarlo
+from uavwind.wind import turbulence as T
 
 SCANEAGLE = CONFIGS / "scaneagle.toml"
 
 
 def _problem(overrides=None, model="turbulence"):
-    return normalization.normalize(config.load(SCANEAGLE, {"wind.model": model, **(overrides or {})}))
+    return problem.normalize(config.load(SCANEAGLE, {"wind.model": model, **(overrides or {})}))
 
 
 def _points(seed, n, extent):

@@ -9,10 +9,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import DTYPES, rtol
+
 from uavwind import wind
-from uavwind.normalization import wind_key
+from uavwind.simulation.problem import wind_key
 from uavwind.wind import LinearWind, SinusoidalSpec
 
 N_POINTS = 24

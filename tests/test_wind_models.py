@@ -11,11 +11,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, G_FTS2, V_N_FTS, assert_close_scaled
-from uavwind import cli, montecarlo, wind
-from uavwind.config import ConfigError, axis_values, load
-from uavwind.normalization import Scales, wind_key
+
+from uavwind import cli, wind
+from uavwind.config.schema import axis_values
+from uavwind.config.validation import load
+from uavwind.errors import ConfigError
+from uavwind.model.normalization import Scales
+from uavwind.simulation.problem import wind_key
+from uavwind.sweep import grid as montecarlo
 
 BASE = CONFIGS / "scaneagle.toml"
 SCALES = Scales(speed_fts=V_N_FTS, weight_lb=44.0)

@@ -11,12 +11,13 @@ entry point calls it.
 
 __version__ = "0.1.0"
 
-from .api import estimate, problem, simulate, sweep
-from .config import Config, ConfigError, load
-from .dataset import SweepAccessor, sweep_config, sweep_versions
-from .results import SimulationResult
-from .store import open_sweep
-from .runtime import RuntimeSettings, SetupError, setup
+from uavwind.api import estimate, problem, simulate, sweep
+from uavwind.config.validation import Config, load
+from uavwind.errors import ConfigError, SetupError
+from uavwind.results.dataset import SweepAccessor, sweep_config, sweep_versions
+from uavwind.results.simulation import SimulationResult
+from uavwind.results.store import open_sweep
+from uavwind.runtime import RuntimeSettings, setup
 
 __all__ = ["Config", "ConfigError", "RuntimeSettings", "SetupError", "SimulationResult", "SweepAccessor", "estimate", "load",
            "open_sweep", "problem", "setup", "simulate", "sweep", "sweep_config", "sweep_versions", "__version__"]

@@ -12,13 +12,20 @@ from typing import Any, Mapping
 import jax
 import numpy as np
 
-from . import config as config_mod
-from . import runtime
-from .aircraft import trim_power
-from .flight import run
-from .normalization import Problem, normalize, wind_key
-from .results import SUMMARY_CSV, TRAJECTORY_NPZ, SimulationResult, finite_or_none, versions
-from .variables import CONTROL_NAMES, GUIDANCE_EVENT_NAMES
+from uavwind import config as config_mod
+from uavwind import errors, runtime
+from uavwind.model.aircraft import trim_power
+from uavwind.results.simulation import (
+    SUMMARY_CSV,
+    TRAJECTORY_NPZ,
+    SimulationResult,
+    finite_or_none,
+)
+from uavwind.results.variables import CONTROL_NAMES, GUIDANCE_EVENT_NAMES
+from uavwind.runtime import versions
+from uavwind.simulation.flight import run
+from uavwind.simulation.problem import Problem, normalize, wind_key
+from uavwind.sweep import executor
 
 # One compiled flight per (components, schedule, record): shared by every caller.
 run_jit = jax.jit(run, static_argnames=("components", "schedule", "record"))
@@ -195,7 +202,7 @@ class _Progress:
 
     def measured(self) -> tuple[float, float] | None:
         """``(trajectory-steps/s after the first chunk, compile s)``, or ``None`` (``cost.measured``)."""
-        from . import cost
+        from uavwind.sweep import cost
 
         if self.done < 2:
             return None
@@ -221,8 +228,8 @@ def estimate(config, overrides: Mapping[str, Any] | None = None, *, out=None, re
         ``cost.Estimate``: ``flights``, ``trajectory_steps``, ``chunks``, ``seconds``,
         ``source`` (where the throughput comes from), ``describe()`` (the printed lines).
     """
-    from . import montecarlo
-    from . import store as store_mod
+    from uavwind.results import store as store_mod
+    from uavwind.sweep import grid as montecarlo
 
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
@@ -237,10 +244,9 @@ def estimate(config, overrides: Mapping[str, Any] | None = None, *, out=None, re
 
 def _check_devices(devices: int | None, backend: str = "local") -> None:
     """Refuse a device limit above this process's CPU devices (local backend; before anything is written)."""
-    from . import montecarlo
 
-    available = len(montecarlo.devices())
-    montecarlo.devices(devices)  # validates the limit's type and sign
+    available = len(executor.devices())
+    executor.devices(devices)  # validates the limit's type and sign
     if backend == "local" and devices is not None and devices > available:
         raise config_mod.ConfigError(
             f"--devices {devices}: this process has {available} CPU devices (one per core, or as XLA_FLAGS sets); "
@@ -250,8 +256,8 @@ def _check_devices(devices: int | None, backend: str = "local") -> None:
 
 def _estimate(plan, config, overrides: Mapping, resume_dir, devices, backend: str = "local"):
     """The ``cost.Estimate`` of a plan, with a note where the grid is not the config file's own."""
-    from . import cost, montecarlo
-    from . import store as store_mod
+    from uavwind.results import store as store_mod
+    from uavwind.sweep import cost
 
     notes = []
     if isinstance(config, (str, Path)):
@@ -261,7 +267,7 @@ def _estimate(plan, config, overrides: Mapping, resume_dir, devices, backend: st
             default = "the default grid, " if origin.parent == config_mod.CONFIG_DIR.resolve() and not changed else ""
             notes.append(f"{config} has no [sweep] table of its own: it runs {default}the [sweep] of {origin.name}"
                          + (" with the overrides given" if changed else ""))
-    n_devices = len(montecarlo.devices(devices))
+    n_devices = len(executor.devices(devices))
     if backend != "local":
         notes.append(f"note: the time is estimated for {n_devices} local devices; the Dask workers' speed is not known here")
     manifest = store_mod.read_manifest(resume_dir) if resume_dir is not None and Path(resume_dir).is_dir() else None
@@ -310,8 +316,10 @@ def sweep(
         ``xarray.Dataset`` with dimensions (strategy, [extra axes], frequency, seed, heading).
         ``attrs["computed_chunks"]`` lists the chunks this call computed.
     """
-    from . import backends, dataset, metrics, montecarlo, plots
-    from . import store as store_mod
+    from uavwind.results import dataset, metrics, plots
+    from uavwind.results import store as store_mod
+    from uavwind.sweep import backends
+    from uavwind.sweep import grid as montecarlo
 
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
@@ -369,13 +377,13 @@ def sweep(
             bar.close()
     rate = bar.measured()
     if rate is not None and backend == "local":  # the next estimate on this machine starts from it
-        from . import cost
+        from uavwind.sweep import cost
 
-        cost.record(cost.machine_key(len(montecarlo.devices(devices)), cfg["simulation"]["dtype"]), *rate,
+        cost.record(cost.machine_key(len(executor.devices(devices)), cfg["simulation"]["dtype"]), *rate,
                     chunk_flights=plan.chunk_flights, config=cfg.source, wind=cost.wind_class(plan))
     wall = earlier + time.time() - start  # every call on this directory, when resumed
     template.attrs.update({"wall_time_s": wall, "backend": backend, "computed_chunks": json.dumps(sorted(computed))})
-    template.attrs["devices"] = len(montecarlo.devices(devices)) if backend == "local" else "per worker"
+    template.attrs["devices"] = len(executor.devices(devices)) if backend == "local" else "per worker"
     if store is not None:
         try:
             store.set_attrs({k: template.attrs[k] for k in ("wall_time_s", "backend", "devices", "computed_chunks")})
@@ -384,7 +392,7 @@ def sweep(
             if figures:
                 plots.sweep_figures(path)
         except OSError as e:
-            raise store_mod.OutputError(
+            raise errors.OutputError(
                 f"{path}: every chunk is saved, but writing the summary and figures failed ({e.strerror or e}); "
                 "fix the cause and rerun with --resume (nothing is recomputed)"
             ) from None
@@ -403,7 +411,7 @@ def sample_point(plan) -> dict:
     first heading, and on every other axis the value nearest the config's own value of that
     key (e.g. the paper's 0.05 rad/ft for the sinusoid's frequency).
     """
-    from .metrics import nearest
+    from uavwind.results.metrics import nearest
 
     strategy = "safeguarded" if "safeguarded" in plan.strategies else plan.strategies[-1]
     point = {"strategy": strategy, "seed": 0}

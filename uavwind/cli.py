@@ -7,16 +7,19 @@ Ctrl-C prints one line (for a sweep: the command that finishes it) and exits wit
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
 import shlex
 import sys
 import threading
+from pathlib import Path
 
-from .backends import ChunkFailed
-from .config import ConfigError, parse_assignment
-from .results import json_safe
+from uavwind.config.files import parse_assignment
+from uavwind.errors import ConfigError
+from uavwind.results.simulation import json_safe
+from uavwind.sweep.backends import ChunkFailed
 
 
 class _Parser(argparse.ArgumentParser):
@@ -103,7 +106,8 @@ def _sweep_command(args, out, resume: bool) -> str:
 
 
 def _cmd_simulate(args):
-    from . import api, plots
+    from uavwind import api
+    from uavwind.results import plots
 
     if args.plot:
         plots.check_figure_path(args.plot)  # a format matplotlib cannot write: refused before the flight
@@ -111,7 +115,7 @@ def _cmd_simulate(args):
     # The flight first: a figure that cannot be written never costs the computed result.
     print(result.to_json() if args.json else result.summary())
     if args.plot:
-        from .store import OutputError
+        from uavwind.errors import OutputError
 
         try:
             written = plots.trajectory_figure(result, args.plot)
@@ -124,8 +128,8 @@ def _cmd_simulate(args):
 
 
 def _cmd_check_hessian(args):
-    from . import api
-    from .guidance.check import check_hessian
+    from uavwind import api
+    from uavwind.guidance.check import check_hessian
 
     if args.samples < 1:
         raise ConfigError(f"--samples {args.samples}: must be an integer >= 1")
@@ -157,8 +161,8 @@ def _cmd_check_hessian(args):
 def _cmd_sweep(args):
     from pathlib import Path
 
-    from . import api
-    from .store import MANIFEST
+    from uavwind import api
+    from uavwind.results.store import MANIFEST
 
     out = args.out or str(Path("results") / Path(args.config).stem)
     if args.dry_run:
@@ -179,7 +183,7 @@ def _cmd_sweep(args):
         figures=not args.no_figures), hint)
     n_bad = int((ds["nonfinite_steps"] > 0).sum())
     if not args.quiet:
-        from .metrics import outside_envelope
+        from uavwind.results.metrics import outside_envelope
 
         n_out = int(outside_envelope(ds).sum())
         n_done = len(json.loads(ds.attrs["computed_chunks"]))
@@ -198,8 +202,8 @@ def _cmd_sweep(args):
 
 
 def _cmd_plot(args):
-    from .plots import sweep_figures
-    from .store import OutputError
+    from uavwind.errors import OutputError
+    from uavwind.results.plots import sweep_figures
 
     try:
         paths = sweep_figures(args.results)
@@ -212,16 +216,24 @@ def _cmd_plot(args):
     return 0
 
 
-def _cmd_bench(args):
-    from .bench import bench, table
+# ``uavwind bench`` runs the benchmark program of a source checkout (it is not part of the package).
+BENCH_PROGRAM = Path(__file__).resolve().parent.parent / "benchmarks" / "bench.py"
 
-    r = bench(quick=args.quick)
-    print(json.dumps(json_safe(r), indent=2, allow_nan=False) if args.json else table(r))
+
+def _cmd_bench(args):
+    if not BENCH_PROGRAM.is_file():
+        raise ConfigError(f"uavwind bench: {BENCH_PROGRAM} is not here; it runs the benchmarks of a source checkout "
+                          "(git clone, then pip install -e .)")
+    spec = importlib.util.spec_from_file_location("benchmarks.bench", BENCH_PROGRAM)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    r = bench.bench(quick=args.quick)
+    print(json.dumps(json_safe(r), indent=2, allow_nan=False) if args.json else bench.table(r))
     return 0
 
 
 def _default_config():
-    from .config import CONFIG_DIR
+    from uavwind.config.files import CONFIG_DIR
 
     return CONFIG_DIR / "scaneagle.toml"
 

@@ -6,10 +6,10 @@ settings the numbers depend on, starts JAX under them and returns what is in for
 
 * one XLA host device per core (``--xla_force_host_platform_device_count``), so a sweep
   shards its batch over every core (vmap alone keeps XLA's CPU backend on one core);
-* ``--xla_cpu_max_isa=AVX``: no FMA instructions.  XLA:CPU contracted a*b + c into FMAs
+* ``--xla_cpu_max_isa=AVX``: no FMA instructions.  XLA:CPU contracts a*b + c into FMAs
   differently in different programs (one device or two, one chunking or another), which
-  changed last bits that the closed loop amplifies; without FMA the numbers are
-  bit-identical (measured: no cost here);
+  changes last bits that the closed loop amplifies; without FMA the numbers are
+  bit-identical across them;
 * ``jax_enable_x64`` (float64 runs and the autodiff checks; a run's dtype is chosen per
   config, float32 arrays stay float32);
 * the persistent compilation cache: ``$UAVWIND_CACHE_DIR``, else
@@ -28,7 +28,8 @@ import os
 import threading
 from typing import Mapping
 
-from .config import ConfigError
+import numpy as np
+from uavwind.errors import SetupError
 
 DEVICE_COUNT_FLAG = "xla_force_host_platform_device_count"
 ISA_FLAG = "xla_cpu_max_isa"
@@ -37,10 +38,6 @@ ISA = "AVX"
 # XLA flags that set threads or devices, not a trajectory's numbers (each device runs the
 # same single-device program); every other flag can change numbers.
 LAYOUT_FLAGS = (DEVICE_COUNT_FLAG, "xla_cpu_multi_thread_eigen", "intra_op_parallelism_threads")
-
-
-class SetupError(ConfigError):
-    """JAX runs (or would run) with other settings than ``setup()`` makes: exit status 2."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,7 +220,7 @@ def _first_setup(devices: int | None) -> RuntimeSettings:
     if cache and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    from .results import versions
+    from uavwind.runtime import versions
 
     v = versions()
     return RuntimeSettings(xla_flags=flags, host_devices=count, x64=bool(jax.config.jax_enable_x64),
@@ -241,3 +238,13 @@ def _unchanged(settings: RuntimeSettings, devices: int | None) -> RuntimeSetting
     if not jax.config.jax_enable_x64:
         raise SetupError("jax_enable_x64 was turned off after uavwind.setup(); uavwind needs it on")
     return settings
+
+
+def versions() -> dict[str, str]:
+    """Versions of the packages a result depends on."""
+    import jax
+    import jaxlib
+
+    from uavwind import __version__
+
+    return {"uavwind": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__, "numpy": np.__version__}

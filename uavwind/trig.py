@@ -1,21 +1,20 @@
 """Sine, cosine and arctangent of the flight: float64 polynomials that XLA vectorizes, each
 evaluated once per element under vmap.
 
-Two costs made these the flight's hot spot (benchmarks/README.md):
+Two costs make these the flight's hot spot (benchmarks/README.md):
 
 * XLA:CPU's loop fusion recomputes a producer inside every fusion that reads it, and an RK4
-  stage reads each angle's sine and cosine in a dozen places (529 sines and 519 cosines in
-  the optimized HLO of the bench program).  Under vmap the batch's evaluation here runs
-  inside a ``lax.cond`` whose outputs XLA must keep in memory (``held``), so each is
-  computed once per element and read by its consumers (167 sines and 180 cosines, 4.7x).
-  The predicate (x == x on one element) only keeps XLA from removing the conditional; both
+  stage reads each angle's sine and cosine in a dozen places, so unheld the optimized HLO
+  would hold many times the sines and cosines the source writes.  Under vmap the batch's
+  evaluation here runs inside a ``lax.cond`` whose outputs XLA must keep in memory
+  (``held``), so each is computed once per element and read by its consumers.  The
+  predicate (x == x on one element) only keeps XLA from removing the conditional; both
   branches are the same function, so holding changes no bit.  Only the outermost vmap
   holds: under a nested vmap the inner predicate is batched, the conditional becomes a
   select, and the values are computed as plainly (the same bits, not faster).
 * float64 ``jnp.sin``, ``jnp.cos`` and ``jnp.arctan2`` are scalar calls into libm, one per
-  element (8 to 21 ns here).  In float64 the functions below are polynomials in jnp
-  arithmetic, which XLA vectorizes (issue #16: 2.2 ns per element for sine and cosine
-  together):
+  element.  In float64 the functions below are polynomials in jnp arithmetic, which XLA
+  vectorizes:
 
   - ``sincos``: Cody-Waite reduction by pi/2 in three parts, fdlibm's minimax kernels
     (k_sin.c, k_cos.c), the quadrant chosen with float arithmetic (AVX without AVX2 does
@@ -32,8 +31,8 @@ Two costs made these the flight's hot spot (benchmarks/README.md):
   Other dtypes run jnp's functions.  Derivatives are closed forms (``custom_jvp``): cos and
   -sin of the same evaluation; (x dy - y dx) / (x^2 + y^2).
 
-Not bit-identical to libm: results computed before issue #16 (code hashes up to 883c213 and
-b8d81ec) differ in the last bits, and the closed loop amplifies that in chaotic flights.
+Not bit-identical to libm: results computed with libm's sine, cosine and arctangent differ
+from these in the last bits, and the closed loop amplifies that in chaotic flights.
 """
 
 from __future__ import annotations
@@ -133,10 +132,9 @@ def _sincos_kernels(x):
 
 
 # The kernels are held on their own: XLA's loop fusion computes each output of a held
-# evaluation in its own fusion, so sin x and cos x (each of which needs both kernels)
-# evaluated together doubled the kernels' code and work; held, each kernel is computed once
-# and the quadrant's selections read them (the compiled bench chunk: 35,248 instructions,
-# against 39,251 with (sin, cos) held as one and 19,636 with libm's calls).
+# evaluation in its own fusion, so holding sin x and cos x (each of which needs both
+# kernels) as one evaluation would double the kernels' code and work; held on their own,
+# each kernel is computed once and the quadrant's selections read them.
 _held_kernels = _hold(_sincos_kernels)
 
 

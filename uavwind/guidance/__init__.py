@@ -1,6 +1,6 @@
 """Guidance: the projected power, its closed-form derivatives, the one-step problem and the strategies."""
 
-from .base import (
+from uavwind.guidance.base import (
     STRATEGIES,
     GuidanceContext,
     GuidanceEvents,
@@ -12,11 +12,11 @@ from .base import (
     option_keys,
     register,
 )
-from . import strategies  # noqa: E402,F401  (registers the strategies)
-from . import horizon  # noqa: E402,F401  (registers the planners)
-from .problem import DECISIONS, OneStepProblem  # noqa: E402
-from .projected_power import LevelWind, projected_power  # noqa: E402
-from .second_order import SecondOrder, derivatives  # noqa: E402
+from uavwind.guidance import strategies  # noqa: F401,I001  (registers the strategies)
+from uavwind.guidance import horizon  # noqa: F401  (registers the planners)
+from uavwind.guidance.problem import DECISIONS, OneStepProblem
+from uavwind.guidance.projected_power import LevelWind, projected_power
+from uavwind.guidance.second_order import SecondOrder, derivatives
 
 __all__ = [
     "DECISIONS",

@@ -26,11 +26,11 @@ from typing import Any, Callable, ClassVar, Mapping, NamedTuple
 
 import jax.numpy as jnp
 
-from ..aircraft import Aircraft
-from ..settings import Key
-from ..registry import Registry
-from ..sensors import Measurement
-from ..tracking import Command
+from uavwind.model.aircraft import Aircraft
+from uavwind.model.sensors import Measurement
+from uavwind.model.tracking import Command
+from uavwind.registry import Registry
+from uavwind.settings import Key
 
 
 class GuidanceParams(NamedTuple):

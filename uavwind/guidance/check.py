@@ -24,13 +24,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..aircraft import v_min
-from ..dynamics import FlightState
-from ..wind import sinusoidal, turbulence
-from ..wind.base import WindSample
-from .projected_power import LevelWind, projected_power, q_level
-from .projected_power_3d import derivatives_3d, projected_power_3d, projection_is_singular_3d
-from .second_order import derivatives
+from uavwind.guidance.projected_power import LevelWind, projected_power, q_level
+from uavwind.guidance.projected_power_3d import (
+    derivatives_3d,
+    projected_power_3d,
+    projection_is_singular_3d,
+)
+from uavwind.guidance.second_order import derivatives
+from uavwind.model.aircraft import v_min
+from uavwind.model.dynamics import FlightState
+from uavwind.wind import sinusoidal, turbulence
+from uavwind.wind.base import WindSample
 
 
 # Jitted: drawn op by op, the samples took longer (8 s each) than the comparison.

@@ -87,13 +87,14 @@ from typing import Any, ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..aircraft import v_min
-from ..closed_loop import Loop, Work, advance
-from ..settings import choice, integer, number
-from ..tracking import Command, wrap_angle
-from ..wind.base import WindSample, matvec
-from .base import GuidanceEvents, Strategy, register
-from .problem import DECISIONS, GAMMA
+from uavwind.guidance.base import GuidanceEvents, Strategy, register
+from uavwind.guidance.problem import DECISIONS, GAMMA
+from uavwind.model.aircraft import v_min
+from uavwind.model.closed_loop import Loop, Work, advance
+from uavwind.model.tracking import Command, wrap_angle
+from uavwind.numerics import matvec
+from uavwind.settings import choice, integer, number
+from uavwind.wind.base import WindSample
 
 PREDICTIONS = ("taylor", "track")
 TRIAL_RADII = (2.0, 1.0, 0.25)  # relative to the trust radius

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..wind.base import ordered_sum
+from uavwind.numerics import ordered_sum
 
 
 def frobenius2(h):

@@ -30,13 +30,21 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..aircraft import v_min
-from ..sensors import Measurement
-from ..tracking import Command
-from .base import GuidanceContext, GuidanceEvents
-from .projected_power import LevelWind, projected_power, projection_is_singular
-from .projected_power_3d import derivatives_3d, projected_power_3d, projection_is_singular_3d
-from .second_order import derivatives
+from uavwind.guidance.base import GuidanceContext, GuidanceEvents
+from uavwind.guidance.projected_power import (
+    LevelWind,
+    projected_power,
+    projection_is_singular,
+)
+from uavwind.guidance.projected_power_3d import (
+    derivatives_3d,
+    projected_power_3d,
+    projection_is_singular_3d,
+)
+from uavwind.guidance.second_order import derivatives
+from uavwind.model.aircraft import v_min
+from uavwind.model.sensors import Measurement
+from uavwind.model.tracking import Command
 
 DECISIONS = ("airspeed", "heading", "gamma")
 GAMMA = DECISIONS.index("gamma")  # a problem whose axes include it is the 3-D one

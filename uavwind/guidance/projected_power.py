@@ -21,9 +21,10 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..aircraft import Aircraft, level_power
-from ..dynamics import FlightState, wind_rates
-from ..wind.base import WindSample, matvec
+from uavwind.model.aircraft import Aircraft, level_power
+from uavwind.model.dynamics import FlightState, wind_rates
+from uavwind.numerics import matvec
+from uavwind.wind.base import WindSample
 
 # |Q_level| below this fraction of c^2 makes the position projection void (NOTES 3, Eq. Q_2D).
 SINGULAR_Q = 1e-6

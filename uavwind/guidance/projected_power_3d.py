@@ -37,12 +37,13 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ..aircraft import Aircraft
-from ..dynamics import FlightState
-from ..wind.base import WindSample, ordered_sum
-from .jet import Jet, sincos, value
-from .linalg import determinant_adjugate
-from .second_order import SecondOrder
+from uavwind.guidance.jet import Jet, sincos, value
+from uavwind.guidance.linalg import determinant_adjugate
+from uavwind.guidance.second_order import SecondOrder
+from uavwind.model.aircraft import Aircraft
+from uavwind.model.dynamics import FlightState
+from uavwind.numerics import ordered_sum
+from uavwind.wind.base import WindSample
 
 # |Q| below this fraction of c^3 makes the position projection void (as SINGULAR_Q in 2-D).
 SINGULAR_Q3 = 1e-6

@@ -31,11 +31,11 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from ..settings import boolean, choice, integer, integers
-from ..wind.base import ordered_sum
-from .base import Strategy, register
-from .linalg import determinant_adjugate, frobenius2
-from .problem import DECISIONS, GAMMA, OneStepProblem
+from uavwind.guidance.base import Strategy, register
+from uavwind.guidance.linalg import determinant_adjugate, frobenius2
+from uavwind.guidance.problem import DECISIONS, GAMMA, OneStepProblem
+from uavwind.numerics import ordered_sum
+from uavwind.settings import boolean, choice, integer, integers
 
 # A system is treated as singular below this determinant relative to |T2|_F^n (n = 1, 2, 3):
 # 1e-6 per dimension, so a 2x2 system is singular below 1e-12 |T2|_F^2.

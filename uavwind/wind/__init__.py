@@ -2,14 +2,14 @@
 in closed form; a list of models is their sum (``sum_of``).
 """
 
-from .base import WIND_MODELS, WindModel, WindSample, get, register
-from .composite import sum_of
-from .linear import LinearWind
-from .sinusoidal import SinusoidalSpec, SinusoidalWind
+from uavwind.wind.base import WIND_MODELS, WindModel, WindSample, get, register
+from uavwind.wind.composite import sum_of
+from uavwind.wind.linear import LinearWind
+from uavwind.wind.sinusoidal import SinusoidalSpec, SinusoidalWind
 # After the paper's models (the README's key table lists them in this order).
-from .boundary_layer import BoundaryLayerWind
-from .gust import GustSpec, GustWind
-from .turbulence import TurbulenceField, TurbulenceSpec, standard_turbulence
+from uavwind.wind.boundary_layer import BoundaryLayerWind  # noqa: I001
+from uavwind.wind.gust import GustSpec, GustWind
+from uavwind.wind.turbulence import TurbulenceField, TurbulenceSpec, standard_turbulence
 
 __all__ = [
     "WIND_MODELS",

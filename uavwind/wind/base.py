@@ -27,7 +27,7 @@ from typing import Any, Callable, Mapping, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..registry import Registry, no_rules
+from uavwind.registry import Registry, no_rules
 
 
 def deterministic(spec, key=None):
@@ -51,30 +51,6 @@ def stream(key, name: str):
     a hash of the name) keeps two models' draws from the same key independent.
     """
     return jax.random.fold_in(key, zlib.crc32(name.encode()) & 0x7FFFFFFF)
-
-
-def ordered_sum(terms):
-    """t0 + t1 + ... added left to right.
-
-    Reductions (``jnp.sum``) over tiny axes let XLA's CPU backend pick the association, and
-    it picks differently for different programs (one device or two), which changes last bits
-    that a chaotic closed loop then amplifies.  Written-out additions fix the order.
-    """
-    total = terms[0]
-    for term in terms[1:]:
-        total = total + term
-    return total
-
-
-def dot(a, b):
-    """Sum over the last axis of ``a * b`` in a fixed order."""
-    return ordered_sum([a[..., j] * b[..., j] for j in range(a.shape[-1])])
-
-
-def matvec(matrix, vector):
-    """``matrix @ vector`` in a fixed order (and as broadcasts: under vmap XLA's CPU backend
-    runs tiny batched dot products far slower than elementwise arithmetic)."""
-    return ordered_sum([matrix[..., :, j] * vector[..., None, j] for j in range(vector.shape[-1])])
 
 
 class WindSample(NamedTuple):
@@ -131,7 +107,7 @@ def phase_limit(table, wind_fts: float = 0.0) -> tuple[float, float]:
     wind, for the whole flight), and the largest phase ``trig.sincos`` reduces accurately
     less one turn.  A model whose phases are k s + ..., |s| <= reach_ft, refuses k reach_ft
     above ``room`` (beyond, the sines are NaN)."""
-    from ..trig import POLY_SINCOS_MAX
+    from uavwind.trig import POLY_SINCOS_MAX
 
     reach_ft = (2.0 * table["aircraft.v_max_fts"] + abs(wind_fts)) * table["simulation.duration_s"]
     return reach_ft, POLY_SINCOS_MAX - 2.0 * math.pi

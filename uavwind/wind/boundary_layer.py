@@ -29,8 +29,14 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..settings import choice, number
-from .base import WindModel, WindSample, deterministic, horizontal_unit, register
+from uavwind.settings import choice, number
+from uavwind.wind.base import (
+    WindModel,
+    WindSample,
+    deterministic,
+    horizontal_unit,
+    register,
+)
 
 PROFILES = ("linear", "power", "log")
 

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import functools
 
-from .base import WindModel, WindSample, ordered_sum
+from uavwind.numerics import ordered_sum
+from uavwind.wind.base import WindModel, WindSample
 
 
 @functools.lru_cache(maxsize=None)

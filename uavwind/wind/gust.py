@@ -27,9 +27,18 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..settings import choice, number, vector
-from ..trig import sincos
-from .base import PHASE_READS, WindModel, WindSample, dot, horizontal_unit, phase_limit, register, stream
+from uavwind.numerics import dot
+from uavwind.settings import choice, number, vector
+from uavwind.trig import sincos
+from uavwind.wind.base import (
+    PHASE_READS,
+    WindModel,
+    WindSample,
+    horizontal_unit,
+    phase_limit,
+    register,
+    stream,
+)
 
 NAME = "gust"
 SHAPES = ("one_minus_cosine", "pulse", "sinusoidal")

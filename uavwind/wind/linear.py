@@ -11,8 +11,9 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..settings import matrix, vector
-from .base import WindModel, WindSample, deterministic, matvec, register
+from uavwind.numerics import matvec
+from uavwind.settings import matrix, vector
+from uavwind.wind.base import WindModel, WindSample, deterministic, register
 
 
 class LinearWind(NamedTuple):

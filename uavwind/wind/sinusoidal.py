@@ -18,9 +18,17 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..settings import number, vector
-from ..trig import sincos
-from .base import PHASE_READS, WindModel, WindSample, dot, horizontal_unit, phase_limit, register
+from uavwind.numerics import dot
+from uavwind.settings import number, vector
+from uavwind.trig import sincos
+from uavwind.wind.base import (
+    PHASE_READS,
+    WindModel,
+    WindSample,
+    horizontal_unit,
+    phase_limit,
+    register,
+)
 
 
 class SinusoidalSpec(NamedTuple):

@@ -28,8 +28,8 @@ resolves (``resolved_fraction``; 0.99 for the defaults at 15,000 ft, von Karman)
 
 The wind, its gradient -sum_n c_n k_n^T sin(.) and its time rate -G U_a are sums over modes
 in closed form, the sums over the modes as dot products, and the phases'
-sines and cosines are polynomials (``trig.sincos``: within 2 ulp of libm's; the query 2.1x
-faster than with libm's, benchmarks/README.md).
+sines and cosines are polynomials (``trig.sincos``: within 2 ulp of libm's, and vectorized
+where libm's are scalar calls; benchmarks/README.md).
 
 Intensity and length scale (``standard_turbulence``), h the height above ground [ft]:
 
@@ -60,9 +60,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..settings import boolean, choice, integer, number, number_or
-from ..trig import sincos
-from .base import PHASE_READS, WindModel, WindSample, dot, horizontal_unit, matvec, phase_limit, register, stream
+from uavwind.numerics import dot, matvec
+from uavwind.settings import boolean, choice, integer, number, number_or
+from uavwind.trig import sincos
+from uavwind.wind.base import (
+    PHASE_READS,
+    WindModel,
+    WindSample,
+    horizontal_unit,
+    phase_limit,
+    register,
+    stream,
+)
 
 NAME = "turbulence"
 SPECTRA = ("von_karman", "dryden")
@@ -146,7 +155,8 @@ def energy_spectrum(k, sigma, length_scale, dryden):
     x_dr = length_scale * k
     # sigma^2 L first, the constant after: XLA rewrites (x * constant) * y into
     # x * (constant * y) where x is an array and y a broadcast scalar, i.e. in a sweep that
-    # vmaps sigma but not L, never in a single flight (all three scalars): last bits differed.
+    # vmaps sigma but not L, never in a single flight (all three scalars), so the last bits
+    # of a sweep's flight would differ from the same flight alone.
     sigma2_l = sigma**2 * length_scale
     von_karman = sigma2_l * (55.0 / (9.0 * np.pi)) * x_vk**4 / (1.0 + x_vk**2) ** (17.0 / 6.0)
     dryden_e = sigma2_l * (8.0 / np.pi) * x_dr**4 / (1.0 + x_dr**2) ** 3
@@ -223,9 +233,9 @@ def sample(params: TurbulenceField, position, time) -> WindSample:
     theta = dot(p.wavevector, carried) + p.phase
     s, c = sincos(theta)
     # The sums over the modes as dot products: XLA's dot kernel reads the modes once, where
-    # elementwise sums materialized the (modes, 9) terms of the gradient first (the query
-    # 3.1x faster, benchmarks/turbulence_cost.py).  The kernel's association depends on the
-    # number of modes only, not on the batch or the device (tests/test_turbulence.py).
+    # elementwise sums would materialize the (modes, 9) terms of the gradient first
+    # (benchmarks/turbulence_cost.py).  The kernel's association depends on the number of
+    # modes only, not on the batch or the device (tests/test_turbulence.py).
     # HIGHEST: on a GPU the default float32 matmul would round to TF32 (no effect on the CPU).
     velocity = p.mean_velocity + jnp.matmul(c, p.amplitude, precision=jax.lax.Precision.HIGHEST)
     gradient = -jnp.matmul((p.amplitude * s[:, None]).T, p.wavevector, precision=jax.lax.Precision.HIGHEST)

@@ -12,16 +12,6 @@ from typing import Any, Mapping
 import numpy as np
 
 
-def versions() -> dict[str, str]:
-    """Versions of the packages a result depends on."""
-    import jax
-    import jaxlib
-
-    from . import __version__
-
-    return {"uavwind": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__, "numpy": np.__version__}
-
-
 @dataclass(frozen=True)
 class SimulationResult:
     """One closed-loop flight.
@@ -190,6 +180,6 @@ TRAJECTORY_NPZ = "trajectory.npz"
 
 def wind_name(cfg) -> str:
     """The ``[wind] model`` of a config in words: a name, or the names of a sum joined by " + "."""
-    from .config import component_names
+    from uavwind.config.validation import component_names
 
     return " + ".join(component_names(cfg, "wind"))

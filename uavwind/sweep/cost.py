@@ -25,12 +25,12 @@ import socket
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import runtime
-from .config import component_names
+from uavwind import runtime
+from uavwind.config.validation import component_names
 
-# Rough defaults, from benchmarks/README.md (a 2-core machine): one device flew 0.94e6 to
-# 1.37e6 trajectory-steps/s; compiling a chunk took 14 to 19 s (bench) and about 75 s
-# (paper.toml, empty compilation cache).
+# Rough defaults, for a machine with no recorded sweep: the order of one device's
+# throughput and of a chunk's compile from an empty cache on a 2-core machine
+# (benchmarks/README.md).
 DEFAULT_RATE_PER_DEVICE = 1.0e6
 DEFAULT_COMPILE_S = 60.0
 
@@ -152,17 +152,16 @@ def _read_record() -> dict:
 
 
 # Chunks of very different sizes run at different throughputs per step (a small batch pays
-# the per-step overhead of the compiled loop over few flights: 4.6e4 trajectory-steps/s at
-# 4 flights per chunk against 2.3e6 at 1728, measured here), so a measurement is used only
-# for chunks within this factor of its own size.
+# the per-step overhead of the compiled loop over few flights), so a measurement is used
+# only for chunks within this factor of its own size.
 COMPARABLE_CHUNKS = 4.0
 KEPT_PER_MACHINE = 8  # measurements kept per machine key (the newest ones, of distinct chunk sizes)
 
 
 def wind_class(plan) -> str:
     """What a measurement's wind field costs per step, in words: the model and the size of
-    its parameters (a 1,024-mode turbulence query costs some 18x a 64-mode one, and a flight
-    in 256 modes some 36x one in the sinusoid, benchmarks/README.md: one is no estimate of
+    its parameters (a turbulence query's cost grows with its modes, and a turbulence flight
+    costs many times one in the sinusoid, benchmarks/README.md: one is no estimate of
     another)."""
     import jax
     import numpy as np
@@ -191,7 +190,7 @@ def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: 
     data = _read_record()
     entry = {"rate": rate, "compile_s": compile_s, "chunk_flights": chunk_flights, "config": config,
              "date": datetime.date.today().isoformat(), "wind": wind}
-    # Entries from before the wind field was recorded ("wind" missing) match no estimate: dropped.
+    # Entries without a "wind" field match no estimate (``lookup`` compares it): dropped.
     kept = [e for e in data.get(key, []) if isinstance(e, dict) and "wind" in e
             and (e.get("chunk_flights"), e.get("wind")) != (chunk_flights, wind)]
     data[key] = (kept + [entry])[-KEPT_PER_MACHINE:]

@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .config import key_spec
+from uavwind.config.schema import key_spec
 
 CONTROL_DIM, EVENT_DIM = "control", "event"
 CONTROL_NAMES = ("power", "lift_coefficient", "bank")  # flight.Health's (P, C_L, mu) counters

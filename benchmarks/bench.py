@@ -29,9 +29,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import config as config_mod
-from . import montecarlo, runtime
-from .config import ConfigError
+from uavwind import config as config_mod
+from uavwind import runtime
+from uavwind.errors import ConfigError
+from uavwind.sweep import executor
+from uavwind.sweep import grid as montecarlo
 
 STRATEGIES = ["reference", "airspeed", "airspeed+heading"]
 
@@ -64,12 +66,12 @@ def _timed_chunk(plan, devices=None, label=""):
     """(seconds, arrays) of the plan's single chunk, compiled beforehand: the median of the
     runs made in ``MIN_TIMED_S`` (a shared machine's interruptions fall outside it)."""
     start = time.perf_counter()
-    montecarlo.run_chunk(plan, plan.chunks[0], devices)  # compile (and warm up)
+    executor.run_chunk(plan, plan.chunks[0], devices)  # compile (and warm up)
     first = time.perf_counter() - start
     times = []
     while sum(times) < MIN_TIMED_S:
         start = time.perf_counter()
-        out = montecarlo.run_chunk(plan, plan.chunks[0], devices)
+        out = executor.run_chunk(plan, plan.chunks[0], devices)
         times.append(time.perf_counter() - start)
     seconds = float(np.median(times))
     _say(f"{label}: {seconds:.2f} s, median of {len(times)} runs (first call, with compile, {first:.1f} s)")
@@ -128,10 +130,10 @@ def _guidance_calls(n=10_000, seconds=2.0):
     """Calls per second of the closed-form T1/T2 and of jax.grad/jax.hessian, batch of n:
     the two are called in turn for ``seconds`` and each rate is from its median call time
     (so a slow spell of a shared machine hits both alike)."""
-    from .api import problem
-    from .guidance.check import _samples
-    from .guidance.projected_power import projected_power
-    from .guidance.second_order import derivatives
+    from uavwind.api import problem
+    from uavwind.guidance.check import _samples
+    from uavwind.guidance.projected_power import projected_power
+    from uavwind.guidance.second_order import derivatives
 
     prob = problem(config_mod.CONFIG_DIR / "scaneagle.toml")
     ac, params = prob.model.aircraft, prob.model.guidance
@@ -163,9 +165,9 @@ def _planner_calls(n=256, seconds=2.0) -> dict:
     """Guidance calls per second of ``exact`` and ``horizon`` (its default settings), batch of
     n flights at their first update in quick.toml's sinusoid (headings spread over the
     circle), called in turn for ``seconds``, each rate from its median call time."""
-    from . import flight
-    from .api import problem
-    from .normalization import wind_key
+    from uavwind.api import problem
+    from uavwind.simulation import flight
+    from uavwind.simulation.problem import wind_key
 
     heads = jnp.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     calls = {}
@@ -200,8 +202,8 @@ def _wind_queries(batch=1024, seconds=1.5) -> dict:
     batch of points each in its own realization (as a sweep's flights are): the turbulence
     at each of ``WIND_QUERY_MODES`` modes and, for scale, the paper's sinusoid.  The fields
     are timed in turn for ``seconds`` each round and each rate is from its median call."""
-    from .api import problem
-    from .normalization import wind_key
+    from uavwind.api import problem
+    from uavwind.simulation.problem import wind_key
 
     fields = {f"turbulence_{m}": {"wind.model": "turbulence", "wind.turbulence.modes": m} for m in WIND_QUERY_MODES}
     fields["sinusoidal"] = {}
@@ -240,7 +242,7 @@ def _compile_times(plan):
     as a sweep does."""
     from jax.experimental.compilation_cache import compilation_cache
 
-    _, calls = montecarlo.device_calls(plan, plan.chunks[0])
+    _, calls = executor.device_calls(plan, plan.chunks[0])
     old = jax.config.jax_compilation_cache_dir
     times = {}
     with tempfile.TemporaryDirectory() as cache:
@@ -252,9 +254,9 @@ def _compile_times(plan):
         try:
             for name in ("cold", "warm"):
                 jax.clear_caches()
-                montecarlo.clear_executables()
+                executor.clear_executables()
                 start = time.perf_counter()
-                montecarlo.in_parallel(calls, compile_only=True)
+                executor.in_parallel(calls, compile_only=True)
                 times[name] = time.perf_counter() - start
         finally:
             jax.config.update("jax_compilation_cache_dir", old)
@@ -268,7 +270,7 @@ def bench(quick: bool = False) -> dict:
     settings = runtime.setup()
     window = {} if quick else {"simulation.duration_s": THROUGHPUT_WINDOW_S}
     plan = _workload(quick, **window)
-    n_dev = len(montecarlo.devices())
+    n_dev = len(executor.devices())
     out = {"workload": {"trajectories": plan.trajectories, "steps": plan.problem.schedule.steps, "quick": quick,
                         "devices": n_dev, "strategies": STRATEGIES}, "runtime": settings.to_dict()}
     t64, r64 = _timed_chunk(plan, label="production float64")
@@ -317,7 +319,7 @@ def bench(quick: bool = False) -> dict:
     if not quick:
         full = _workload(False)
         start = time.perf_counter()
-        montecarlo.run_chunk(full, full.chunks[0])
+        executor.run_chunk(full, full.chunks[0])
         seconds = time.perf_counter() - start
         _say(f"1200 s flights end to end, compile included: {seconds:.1f} s")
         out["end_to_end_s"] = seconds

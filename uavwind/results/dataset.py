@@ -18,9 +18,16 @@ import json
 import numpy as np
 import xarray as xr
 
-from .aircraft import trim_power
-from .results import versions
-from .variables import CONTROL_DIM, CONTROL_NAMES, EVENT_DIM, GUIDANCE_EVENT_NAMES, LABELS, VARIABLES
+from uavwind.model.aircraft import trim_power
+from uavwind.results.variables import (
+    CONTROL_DIM,
+    CONTROL_NAMES,
+    EVENT_DIM,
+    GUIDANCE_EVENT_NAMES,
+    LABELS,
+    VARIABLES,
+)
+from uavwind.runtime import versions
 
 
 def _cf(long_name: str, units: str) -> dict:

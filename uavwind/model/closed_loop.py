@@ -20,11 +20,18 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import tracking
-from .aircraft import Aircraft, drag
-from .dynamics import Controls, FlightState, attitude, derivatives, rk4_step, wind_rates
-from .tracking import Command, TrackingGains
-from .wind.base import WindSample
+from uavwind.model import tracking
+from uavwind.model.aircraft import Aircraft, drag
+from uavwind.model.dynamics import (
+    Controls,
+    FlightState,
+    attitude,
+    derivatives,
+    rk4_step,
+    wind_rates,
+)
+from uavwind.model.tracking import Command, TrackingGains
+from uavwind.wind.base import WindSample
 
 
 class Work(NamedTuple):

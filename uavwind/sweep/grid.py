@@ -20,22 +20,19 @@ single-device program; the numbers do not depend on the chunking or the device c
 
 from __future__ import annotations
 
-import concurrent.futures
-import functools
 import itertools
-import threading
 from dataclasses import dataclass
-from typing import Iterator
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .config import HEADING_KEY, Config, ConfigError, axis_values, key_spec
-from .flight import run
-from .guidance import build
-from .normalization import Problem, normalize, wind_key
-from .variables import VARIABLES, key_metadata
+from uavwind.config.schema import HEADING_KEY, axis_values, key_spec
+from uavwind.config.validation import Config
+from uavwind.errors import ConfigError
+from uavwind.guidance import build
+from uavwind.results.variables import key_metadata
+from uavwind.simulation.problem import Problem, normalize
 
 FIXED_DIMS = ("strategy", "seed", "heading")
 
@@ -212,126 +209,3 @@ def trajectory_model(base_model, axis_leaves, leaf_ids, idx):
         for j, leaf in enumerate(ids):
             leaves[leaf] = axis_leaves[a][j][axis_index[a]]
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(base_model), leaves)
-
-
-def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, components, schedule):
-    """Summaries of the trajectories at grid ``indices`` (S, M, len(dims)), strategy s in row s.
-
-    Each strategy is its own vmapped flight (a static loop over the few strategies inside one
-    compiled program): a per-trajectory ``lax.switch`` would evaluate every strategy at every
-    update, and its 6-way select made results depend on the batch size.
-    """
-    def one(idx, flight):
-        model = trajectory_model(base_model, axis_leaves, leaf_ids, idx)
-        # The strategies' states differ in structure and are not results: dropped, so the
-        # strategies' summaries stack.
-        return run(model, wind_key(base_seed, idx[-2]), flight, schedule)._replace(strategy_state=())
-
-    per_strategy = [jax.vmap(lambda i, c=c: one(i, c))(indices[s]) for s, c in enumerate(components)]
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *per_strategy)
-
-
-# One single-device program, run on every device in parallel (threads; XLA releases the GIL).
-# Not shard_map: XLA's SPMD pipeline compiled the 2-device program differently from the
-# 1-device one (measured: one `exact` flight of quick.toml moved by 1.6e-11), so numbers
-# depended on the device count and differed from a Dask worker's.
-_trajectories_jit = jax.jit(_trajectories, static_argnames=("leaf_ids", "components", "schedule"))
-
-_compile_lock = threading.Lock()
-_executables: dict = {}
-
-
-def _executable(dynamic: tuple, static: tuple, device):
-    """The compiled single-device program for ``dynamic`` (already on ``device``) and ``static``.
-
-    Compiled once per process, device, input shape and static arguments (not emptied by
-    ``jax.clear_caches``: see ``clear_executables``), one compile at a time: a compile of
-    a paper.toml chunk holds about 0.8 GB, and one per device at once peaked at 2.02 GB,
-    against 1.21 GB one after the other, in the same 32 s (measured).  Later devices'
-    compiles overlap the earlier devices' flights.
-    """
-    leaves, treedef = jax.tree_util.tree_flatten(dynamic)
-    key = (device.id, treedef, tuple((x.shape, x.dtype, x.weak_type) for x in leaves), static)
-    program = _executables.get(key)
-    if program is None:
-        with _compile_lock:
-            program = _executables.get(key)
-            if program is None:
-                program = _executables[key] = _trajectories_jit.lower(*dynamic, *static).compile()
-    return program
-
-
-def clear_executables() -> None:
-    """Forget the compiled programs (the next chunk compiles, or loads from the persistent cache)."""
-    with _compile_lock:
-        _executables.clear()
-
-
-def devices(limit: int | None = None) -> list:
-    """The CPU devices a sweep shards over: all of them (one per core), or the first ``limit``."""
-    devs = jax.devices()
-    if limit is not None:
-        if limit < 1:
-            raise ConfigError(f"--devices {limit}: must be an integer >= 1")
-        devs = devs[:limit]
-    return devs
-
-
-def device_calls(p: Plan, chunk: Chunk, n_devices: int | None = None):
-    """The per-device calls of one chunk: ``(m, [(device, call)])``.
-
-    The chunk's ``m`` trajectories per strategy are split evenly over the devices (padded
-    with copies of the last one); ``call(compile_only=False)`` flies one part with the
-    single-device program on its device and returns the summaries (numpy), or only
-    compiles it.  Each trajectory's numbers do not depend on the split.
-    """
-    indices = _chunk_indices(p, chunk).reshape(len(p.strategies), -1, len(p.dims))
-    m = indices.shape[1]
-    devs = devices(n_devices)
-    pad = (-m) % len(devs)
-    if pad:
-        indices = np.concatenate([indices, np.repeat(indices[:, -1:], pad, axis=1)], axis=1)
-    leaf_ids, axis_leaves = axis_arrays(p)
-    prob = p.problem
-
-    def call(device, part, compile_only=False):
-        dynamic = jax.device_put((prob.model, axis_leaves, part, prob.base_seed), device)
-        program = _executable(dynamic, (leaf_ids, p.components, prob.schedule), device)
-        return program if compile_only else jax.device_get(program(*dynamic))
-
-    parts = np.split(indices, len(devs), axis=1)
-    return m, [(d, functools.partial(call, d, part)) for d, part in zip(devs, parts)]
-
-
-def in_parallel(calls, **kwargs) -> list:
-    """Run ``call(**kwargs)`` of every device call, one thread each (XLA releases the GIL)."""
-    if len(calls) == 1:
-        return [calls[0][1](**kwargs)]
-    with concurrent.futures.ThreadPoolExecutor(len(calls)) as pool:
-        return list(pool.map(lambda dc: dc[1](**kwargs), calls))
-
-
-def run_chunk(p: Plan, chunk: Chunk, n_devices: int | None = None) -> dict[str, np.ndarray]:
-    """Simulate one chunk.
-
-    Returns:
-        ``{name: array}`` of every variable of ``variables.VARIABLES``, of its dtype, shaped
-        like the chunk's block followed by the variable's own dimensions.
-    """
-    n_strategies = len(p.strategies)
-    m, calls = device_calls(p, chunk, n_devices)
-    outs = in_parallel(calls)
-    summary = jax.tree_util.tree_map(
-        lambda *a: np.concatenate(a, axis=1)[:, :m].reshape((n_strategies * m,) + np.shape(a[0])[2:]), *outs
-    )
-    shape = p.chunk_shape(chunk)
-    # Elementwise, so taking before reshaping gives the same bits; the casts are exact (the
-    # flight counts in int32, a float32 run's powers widen to float64).
-    block = lambda a: a.reshape(shape + a.shape[1:])
-    return {name: block(np.asarray(v.take(summary, p.problem), v.dtype)) for name, v in VARIABLES.items()}
-
-
-def iterate(p: Plan, n_devices: int | None = None) -> Iterator[tuple[Chunk, dict[str, np.ndarray]]]:
-    """Yield ``(chunk, arrays)`` for every chunk in order."""
-    for chunk in p.chunks:
-        yield chunk, run_chunk(p, chunk, n_devices)

@@ -5,12 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .config import component_names  # noqa: E402
+from uavwind.config.validation import component_names
+
+matplotlib.use("Agg")
 
 
 def check_figure_path(path: str | Path) -> None:
@@ -18,7 +18,7 @@ def check_figure_path(path: str | Path) -> None:
     names (no suffix: matplotlib's default, PNG)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from .config import ConfigError
+    from uavwind.errors import ConfigError
 
     formats = FigureCanvasAgg.get_supported_filetypes()
     suffix = Path(path).suffix.lstrip(".").lower()
@@ -193,7 +193,7 @@ def _config_value(ds, dim):
 
 
 def _nearest_index(ds, dim) -> int:
-    from .metrics import nearest
+    from uavwind.results.metrics import nearest
 
     return nearest(list(ds[dim].values), _config_value(ds, dim))
 
@@ -250,7 +250,7 @@ def benefit_plot(ds):
     """The figure of ``benefit_figure`` (a matplotlib Figure, not saved)."""
     import itertools
 
-    from . import metrics
+    from uavwind.results import metrics
 
     axes_ = grid_axes(ds)
     x_dim = next((d for d in axes_ if _numeric(ds, d)), None)
@@ -321,7 +321,7 @@ def benefit_figure(ds, path_stem):
 
 def benefit_heading_plot(ds):
     """The figure of ``benefit_heading_figure`` (a matplotlib Figure, not saved)."""
-    from . import metrics
+    from uavwind.results import metrics
 
     where = {d: _nearest_index(ds, d) for d in grid_axes(ds)}
     note = ", ".join(f"{_label(ds, d)} = {ds[d].values[i]:.3g}" if _numeric(ds, d) else f"{d} = {ds[d].values[i]}"
@@ -376,8 +376,9 @@ def sweep_figures(directory):
     manifest lists (``store.record_outputs``: ``--overwrite`` may replace them)."""
     import json
 
-    from .results import TRAJECTORY_NPZ
-    from .store import OutputError, open_sweep, record_outputs
+    from uavwind.errors import OutputError
+    from uavwind.results.simulation import TRAJECTORY_NPZ
+    from uavwind.results.store import open_sweep, record_outputs
 
     directory = Path(directory)
     ds = open_sweep(directory)

@@ -26,9 +26,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, NamedTuple
 
-from .dynamics import FlightState
-from .registry import Registry, no_rules
-from .wind.base import WindSample
+from uavwind.model.dynamics import FlightState
+from uavwind.registry import Registry, no_rules
+from uavwind.wind.base import WindSample
 
 
 class Measurement(NamedTuple):

@@ -38,9 +38,9 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .aircraft import Aircraft, drag
-from .dynamics import Attitude, Controls, FlightState, WindRates
-from .trig import arctan2, sincos
+from uavwind.model.aircraft import Aircraft, drag
+from uavwind.model.dynamics import Attitude, Controls, FlightState, WindRates
+from uavwind.trig import arctan2, sincos
 
 
 class TrackingGains(NamedTuple):

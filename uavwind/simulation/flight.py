@@ -15,13 +15,19 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .aircraft import Aircraft, load_factor, reference_flight_path, v_min, v_ref
-from .closed_loop import Loop, Work, advance, vector_field
-from .dynamics import Controls, FlightState
-from .guidance.base import GuidanceContext, GuidanceParams, Strategy
-from .sensors import SensorModel
-from .tracking import Command, TrackingGains
-from .wind.base import WindModel
+from uavwind.guidance.base import GuidanceContext, GuidanceParams, Strategy
+from uavwind.model.aircraft import (
+    Aircraft,
+    load_factor,
+    reference_flight_path,
+    v_min,
+    v_ref,
+)
+from uavwind.model.closed_loop import Loop, Work, advance, vector_field
+from uavwind.model.dynamics import Controls, FlightState
+from uavwind.model.sensors import SensorModel
+from uavwind.model.tracking import Command, TrackingGains
+from uavwind.wind.base import WindModel
 
 
 class Schedule(NamedTuple):

@@ -21,9 +21,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .aircraft import Aircraft, drag
-from .trig import sincos
-from .wind.base import WindSample, matvec
+from uavwind.model.aircraft import Aircraft, drag
+from uavwind.numerics import matvec
+from uavwind.trig import sincos
+from uavwind.wind.base import WindSample
 
 
 class FlightState(NamedTuple):
@@ -151,8 +152,8 @@ def rk4_step(vector_field, y, t, dt, aux_template):
     later stages can depend on what the first decided (the controls of the step, here).
 
     The stages run as a ``lax.scan``: the loop boundary makes XLA keep each stage's
-    derivative in memory, where one unrolled expression let its CPU fusion recompute the
-    earlier stages inside every consumer of the later ones.
+    derivative in memory, where one unrolled expression would let its CPU fusion recompute
+    the earlier stages inside every consumer of the later ones.
 
     Returns:
         ``(y_next, aux of stage 0)``.

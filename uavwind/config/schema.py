@@ -1,0 +1,290 @@
+
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from uavwind.settings import (
+    Key,
+    choice,
+    integer,
+    is_number,
+    names,
+    number,
+    vector,
+)
+
+
+def strategy_list(doc, example=""):
+    def check(v):
+        opts = _strategies()
+        if not isinstance(v, list) or not v or not all(isinstance(x, str) and x in opts for x in v) or len(set(v)) != len(v):
+            return "a non-empty list of distinct strategy names from " + ", ".join(repr(o) for o in opts)
+        if "reference" not in v:
+            return "a list that includes 'reference' (benefits are relative to it)"
+        return None
+
+    return Key(check, doc, example)
+
+
+def _numbers(v, positive=False):
+    return (
+        isinstance(v, list)
+        and len(v) > 0
+        and all(is_number(x) and math.isfinite(x) and (x > 0 if positive else True) for x in v)
+    )
+
+
+def heading_grid(doc, example=""):
+    def check(v):
+        allowed = ("a non-empty list of distinct numbers in [0, 360), or a table {start, stop, step} with "
+                   "step > 0, stop > start and every heading start + i step (below stop) in [0, 360)")
+        if isinstance(v, dict):
+            ok = set(v) == {"start", "stop", "step"} and all(is_number(v[k]) and math.isfinite(v[k]) for k in v)
+            if not (ok and v["step"] > 0 and v["stop"] > v["start"]):
+                return allowed
+            last = v["start"] + (math.ceil((v["stop"] - v["start"]) / v["step"] - 1e-9) - 1) * v["step"]  # as axis_values
+            return None if 0 <= v["start"] and last < 360 else allowed
+        # Each heading counts once in the heading average: 360 is 0 again, a repeat twice.
+        if not _numbers(v) or not all(0 <= x < 360 for x in v) or len(_dedupe_sorted(v)) != len(v):
+            return allowed
+        return None
+
+    return Key(check, doc, example, table=True)
+
+
+# ------------------------------------------------------------------------- sweep axes
+
+AXIS_FORMS = (
+    "a non-empty list of values, a table {min, max, count, include} (count values log-spaced from min to max, "
+    "0 < min <= max, plus the values of the optional list include) or a table {start, stop, step} (stop excluded)"
+)
+
+
+def _dedupe_sorted(values) -> list:
+    """Sorted, numbers within 1e-12 counted once; floats, or ints where every value is one
+    (an integer key, e.g. a number of modes, stays an integer)."""
+    values = list(values)
+    whole = all(isinstance(x, int) and not isinstance(x, bool) for x in values)
+    out: list = []
+    for v in sorted(int(x) if whole else float(x) for x in values):
+        if not out or not math.isclose(v, out[-1], rel_tol=1e-12):
+            out.append(v)
+    return out
+
+
+def axis_values(spec) -> list:
+    """The values of one sweep axis: a list as given (numbers sorted ascending), or the
+    log-spaced ``{min, max, count, include}`` or linear ``{start, stop, step}`` table.
+    Numbers that agree to 1e-12 count once."""
+    if isinstance(spec, dict) and "count" in spec:
+        return _dedupe_sorted(list(np.geomspace(spec["min"], spec["max"], spec["count"])) + list(spec.get("include", [])))
+    if isinstance(spec, dict):
+        n = math.ceil((spec["stop"] - spec["start"]) / spec["step"] - 1e-9)
+        return [float(spec["start"] + i * spec["step"]) for i in range(n)]
+    if all(is_number(x) for x in spec):
+        return _dedupe_sorted(spec)
+    return list(spec)
+
+
+def _axis_form_problem(v) -> str | None:
+    if isinstance(v, dict):
+        if {"min", "max", "count"} <= set(v) <= {"min", "max", "count", "include"}:
+            ok = is_number(v["min"]) and is_number(v["max"]) and 0 < v["min"] <= v["max"]
+            ok = ok and isinstance(v["count"], int) and not isinstance(v["count"], bool) and v["count"] >= 1
+            ok = ok and (("include" not in v) or v["include"] == [] or _numbers(v["include"], positive=True))
+            return None if ok else AXIS_FORMS
+        if set(v) == {"start", "stop", "step"}:
+            ok = all(is_number(v[k]) for k in v) and v["step"] > 0 and v["stop"] > v["start"]
+            return None if ok else AXIS_FORMS
+        return AXIS_FORMS
+    if not isinstance(v, list) or not v:
+        return AXIS_FORMS
+    if len({json.dumps(x, sort_keys=True) for x in v}) != len(v):
+        return "a list of distinct values"
+    return None
+
+
+def axes_table(doc, example=""):
+    def check(v):
+        if not isinstance(v, dict):
+            return "a table of \"section.key\" = values"
+        sch = schema()
+        for dotted, spec in v.items():
+            sec, _, key = dotted.rpartition(".")
+            if sec not in sch or sec == "sweep" or key not in sch[sec] or dotted == HEADING_KEY:
+                return (f"a table of \"section.key\" = values naming config keys outside [sweep] (not {dotted!r}; "
+                        "headings and seeds have their own keys)")
+            form = _axis_form_problem(spec)
+            if form is not None:
+                return f"a table whose {dotted} is {form} (not {spec!r})"
+            for x in axis_values(spec):
+                bad = sch[sec][key].check(x)
+                if bad is not None:
+                    return f"a table whose values of {dotted} are each {bad} (not {x!r})"
+        return None
+
+    return Key(check, doc, example, table=True)
+
+
+HEADING_KEY = "simulation.heading_deg"
+
+
+def _strategies():
+    from uavwind.guidance import STRATEGIES
+
+    return STRATEGIES.names()
+
+
+def _component_registries() -> dict:
+    """{section: registry} of the components chosen by ``[section] model`` (each with its
+    own ``[section.NAME]`` table); imported late: the components declare their keys with
+    ``settings``, and this module must not import them first."""
+    from uavwind.model.sensors import SENSORS
+    from uavwind.wind import WIND_MODELS
+
+    return {"wind": WIND_MODELS, "sensors": SENSORS}
+
+
+def _wind_models():
+    return _component_registries()["wind"].names()
+
+
+def _sensors():
+    return _component_registries()["sensors"].names()
+
+
+def _flight_models():
+    from uavwind.model.dynamics import FLIGHT_MODELS
+
+    return list(FLIGHT_MODELS)
+
+
+# The sections every config has.  Components add theirs (``schema``): a wind model its
+# [wind.NAME] table, a sensor model its [sensors.NAME] table, a strategy its [guidance] options.
+CORE: dict[str, dict[str, Key]] = {
+    "aircraft": {
+        "weight_lb": number("aircraft weight m g [lb]", 0, lo_open=True, example="44.0"),
+        "wing_area_ft2": number("wing reference area S [ft^2]", 0, lo_open=True, example="9.04"),
+        "cd0": number("zero-lift drag coefficient C_D0", 0, lo_open=True, example="0.02"),
+        "k": number("induced-drag factor K in C_D = C_D0 + K C_L^2", 0, lo_open=True, example="0.045"),
+        "cl_max": number("maximum lift coefficient (also sets V_min = 1/sqrt(rho_bar C_Lmax))", example="1.4"),
+        "cl_min": number("minimum lift coefficient", example="0.0"),
+        "bank_max_deg": number("bank-angle bound |mu| [deg]", 0, 90, lo_open=True, hi_open=True, example="30.0"),
+        "power_max": number("upper bound on normalized power P/(m g V_n)", example="0.10"),
+        "power_min": number("lower bound on normalized power", example="0.0"),
+        "v_max_fts": number("maximum airspeed, also the normalization speed V_n [ft/s]", 0, lo_open=True, example="134.5"),
+        "power_rate_frac_per_s": number("power rate limit, fraction of power_max per second", 0, lo_open=True, example="1.0"),
+        "cl_rate_per_s": number("lift-coefficient rate limit [1/s]", 0, lo_open=True, example="0.3"),
+        "bank_rate_deg_per_s": number("bank-angle rate limit [deg/s]", 0, lo_open=True, example="10.0"),
+        "load_factor_max": number("envelope: limit load factor L/(m g); steps above it are counted in the health, "
+                                  "not prevented (default 3.8, the FAR 23 normal category)", 1, example="3.8", default=3.8),
+    },
+    "atmosphere": {
+        "altitude_ft": number("flight altitude for the ISA density (troposphere) [ft]", 0, 36089, example="15000.0"),
+    },
+    "tracking": {
+        "k_v": number("airspeed tracking gain K_V, per normalized time (multiply 1/s by V_n/g)", 0, lo_open=True, example="2.0"),
+        "k_psi": number("heading tracking gain K_Psi, per normalized time", 0, lo_open=True, example="2.0"),
+        "k_gamma": number("flight-path tracking gain K_gamma, per normalized time", 0, lo_open=True, example="2.0"),
+    },
+    "guidance": {
+        "strategy": choice("guidance strategy", _strategies, example='"reference"'),
+        "update_s": number("guidance update interval Delta t [s]; a whole multiple of dt_s", 0, lo_open=True, example="4.0"),
+        "dv_max_fts": number("bound on each airspeed adjustment |Delta V| [ft/s]", 0, example="5.0"),
+        "dpsi_max_deg": number("bound on each heading adjustment |Delta Psi| [deg]", 0, 180, example="30.0"),
+        "dgamma_max_deg": number("3-D strategies: bound on each flight-path adjustment |Delta gamma| [deg]", 0, 90,
+                                 example="10.0", default=10.0),
+        "altitude_band_ft": vector("3-D strategies: [lowest, highest] altitude relative to the start [ft] that the "
+                                   "projected climb of an update may reach (a constraint of the one-step problem); "
+                                   "must contain 0", 2, example="[-100.0, 100.0]", default=[-100.0, 100.0]),
+    },
+    "simulation": {
+        "duration_s": number("flight time t_f [s]; a whole multiple of update_s", 0, lo_open=True, example="1200.0"),
+        "dt_s": number("RK4 step [s]", 0, lo_open=True, example="0.02"),
+        "heading_deg": number("initial heading Psi_0 [deg], clockwise from north", example="0.0", dim="heading"),
+        "initial_airspeed_offset_fts": number("initial airspeed minus V_ref [ft/s]", example="0.0"),
+        "envelope_altitude_ft": number("envelope: largest altitude change |h - h_0| [ft] counted as inside it (the density "
+                                       "is that of atmosphere.altitude_ft throughout; 1,000 ft changes it by about 3 %)",
+                                       0, lo_open=True, example="1000.0", default=1000.0),
+        "dtype": choice("floating-point precision", lambda: ["float64", "float32"], example='"float64"'),
+        "flight": choice('flight model: "3d" (the full point mass) or "level" (the paper\'s level-flight model: '
+                         "gamma held at 0, C_L from Eq. CL_control)", _flight_models,
+                         example='"3d"', default="3d"),
+        "max_steps": integer("largest number of RK4 steps per flight (duration_s / dt_s) accepted: a guard against "
+                             "absurd work; raise it to fly longer", 1, example="10000000", default=10_000_000),
+    },
+    "wind": {
+        "model": names("wind field model, or a list of models whose fields are summed; the settings of each are in "
+                       "[wind.MODEL]", _wind_models, example='["boundary_layer", "turbulence"]'),
+        "seed": integer("base seed of the random wind parameters (realization i uses (seed, i))", 0, example="0", default=0),
+    },
+    "sensors": {
+        "model": choice("what the strategy measures; its settings are in [sensors.MODEL]", _sensors,
+                        example='"exact"', default="exact"),
+    },
+    "sweep": {
+        "strategies": strategy_list("strategies to evaluate; must include 'reference'", example='["reference", "airspeed", "airspeed+heading"]'),
+        "headings_deg": heading_grid("initial headings [deg], distinct, in [0, 360): a list, or {start, stop, step} with stop excluded", example="{start = 0, stop = 360, step = 5}"),
+        "seeds": integer("number of wind realizations (seed indices 0 .. seeds-1 of the base seed)", 1, example="8"),
+        "axes": axes_table(
+            'grid axes: {"section.key" = values}, values a list, {min, max, count, include} (log-spaced) or {start, stop, step}',
+            example='{"wind.sinusoidal.frequency_rad_per_ft" = {min = 1e-4, max = 1e-1, count = 24, include = [0.05]}}',
+        ),
+        "values_per_chunk": integer("values of the last axis per work chunk (the unit of progress and of the zarr chunks)", 1,
+                                    example="1", default=1),
+    },
+}
+
+# Keys that moved; a config that still uses one is told where to.
+_MOVED = {
+    ("wind.sinusoidal", "seed"): "[wind] seed",
+    ("sweep", "frequencies_rad_per_ft"): '[sweep] axes = {"wind.sinusoidal.frequency_rad_per_ft" = ...}',
+    ("sweep", "frequencies_per_chunk"): "[sweep] values_per_chunk",
+}
+
+
+def schema() -> dict[str, dict[str, Key]]:
+    """Every section and key: ``CORE`` plus the tables of the registered components.
+
+    Built on each call, so a wind model, sensor or strategy registered after import (a
+    user's own module) is configurable like the built-in ones.
+    """
+    from uavwind.guidance import option_keys
+
+    registries = _component_registries()
+    out: dict[str, dict[str, Key]] = {}
+    for section, keys in CORE.items():
+        out[section] = dict(keys)
+        if section == "guidance":
+            out[section].update(option_keys())
+        registry = registries.get(section)
+        for name, component in (registry.items() if registry is not None else ()):
+            if component.keys:
+                out[f"{section}.{name}"] = dict(component.keys)
+    return out
+
+
+def key_spec(dotted: str) -> Key:
+    """The ``Key`` of a dotted ``section.key`` name."""
+    sec, _, key = dotted.rpartition(".")
+    return schema()[sec][key]
+
+
+AXES_PREFIX = "sweep.axes."
+
+
+def _all_keys_text(sch):
+    return "; ".join(f"[{s}] " + ", ".join(keys) for s, keys in sch.items())
+
+
+def markdown_reference() -> str:
+    """The README's table of every section and key."""
+    lines = ["| section | key | meaning | example |", "| --- | --- | --- | --- |"]
+    for section, keys in schema().items():
+        for key, spec in keys.items():
+            lines.append(f"| `[{section}]` | `{key}` | {spec.doc} | `{spec.example}` |")
+    return "\n".join(lines)

@@ -1,0 +1,202 @@
+"""TOML configuration: parse, inherit, validate.  The only module that reads settings files.
+
+A config is a TOML file of sections and keys (dimensional units, named in the key).  A
+file may start with ``extends = "other.toml"`` (relative to itself) and then states only
+what it changes; tables merge key by key.  ``schema()`` is the single description of every
+section and key: types, allowed values, defaults and the text of the README's reference
+table.  It is ``CORE`` plus what the registered components declare: a wind model its
+``[wind.NAME]`` table, a sensor model its ``[sensors.NAME]`` table, a strategy the
+``[guidance]`` options it reads; no component is named here.
+
+Every problem is reported as one ``ConfigError`` naming the file, the key, the value and
+what is allowed, before any computation.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+from uavwind.config.files import _flatten_sections, _read, _resolve_extends
+from uavwind.config.schema import AXES_PREFIX, CORE, _MOVED, _all_keys_text, _component_registries, schema
+from uavwind.errors import ConfigError
+
+
+def component_names(data: Mapping[str, Mapping[str, Any]], kind: str) -> list[str]:
+    """The names of the ``[kind] model`` setting as a list (a wind model may be a list of
+    fields summed)."""
+    name = data.get(kind, {}).get("model")
+    return list(name) if isinstance(name, list) else ([] if name is None else [name])
+
+
+def component_table(data: Mapping[str, Mapping[str, Any]], kind: str, component) -> dict:
+    """The ``[kind.NAME]`` table of ``component`` with the keys of other sections it
+    ``reads`` added under their dotted names (what its ``normalize`` and ``check`` see)."""
+    table = dict(data.get(f"{kind}.{component.name}", {}))
+    for dotted in getattr(component, "reads", ()):
+        sec, _, key = dotted.rpartition(".")
+        table[dotted] = data[sec][key]
+    return table
+
+
+def _component_sections(data: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """{section: component} of the selected wind models and sensor model (their tables are required)."""
+    out = {}
+    for kind, registry in _component_registries().items():
+        for name in component_names(data, kind):
+            if name in registry and registry.get(name).keys:
+                out[f"{kind}.{name}"] = registry.get(name)
+    return out
+
+
+def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, Any, str]]:
+    """Cross-key rules; each violation is (section, key, value, allowed).  A component's own
+    rules (``component.check(table)``) run on every table of it that the config has."""
+    problems = []
+    a, g, s = data["aircraft"], data["guidance"], data["simulation"]
+    if a["cl_max"] <= a["cl_min"]:
+        problems.append(("aircraft", "cl_max", a["cl_max"], f"greater than cl_min = {a['cl_min']}"))
+    if a["power_min"] > a["power_max"]:
+        problems.append(("aircraft", "power_min", a["power_min"], f"at most power_max = {a['power_max']}"))
+    if a["cl_max"] <= 0:
+        problems.append(("aircraft", "cl_max", a["cl_max"], "> 0"))
+
+    def multiple(x, unit):
+        r = x / unit
+        return abs(r - round(r)) <= 1e-9 * max(1.0, abs(r)) and round(r) >= 1
+
+    if not multiple(g["update_s"], s["dt_s"]):
+        problems.append(("guidance", "update_s", g["update_s"], f"a whole multiple of simulation.dt_s = {s['dt_s']}"))
+    elif not multiple(s["duration_s"], g["update_s"]):
+        problems.append(("simulation", "duration_s", s["duration_s"], f"a whole multiple of guidance.update_s = {g['update_s']}"))
+    elif s["duration_s"] / s["dt_s"] > s["max_steps"] * (1 + 1e-9):
+        problems.append(("simulation", "duration_s", s["duration_s"],
+                         f"at most max_steps x dt_s = {s['max_steps'] * s['dt_s']:g} s: it is {s['duration_s'] / s['dt_s']:.3g} "
+                         f"steps of dt_s = {s['dt_s']:g} s per flight, above [simulation] max_steps = {s['max_steps']}; "
+                         "raise max_steps (--set simulation.max_steps=N) if you mean it"))
+    band = g["altitude_band_ft"]
+    if not band[0] <= 0.0 <= band[1]:
+        problems.append(("guidance", "altitude_band_ft", band, "[lowest, highest] with lowest <= 0 <= highest (relative to the start)"))
+    from uavwind.guidance import STRATEGIES
+
+    for name in dict.fromkeys([g["strategy"], *data["sweep"]["strategies"]]):
+        problems += [("guidance", k, v, f"{allowed} (for strategy {name!r})") for k, v, allowed in STRATEGIES.get(name).check(g)]
+        if STRATEGIES.get(name).commands_flight_path and s["flight"] == "level":
+            problems.append(("simulation", "flight", s["flight"],
+                             f'"3d" for strategy {name!r}, which commands the flight-path angle (the level model holds gamma at 0)'))
+    # The cross-key checks of the components the config flies (a table inherited beside
+    # another model, e.g. turbulence.toml's [wind.sinusoidal], is not flown and not checked).
+    for kind, registry in _component_registries().items():
+        for name in component_names(data, kind):
+            section = f"{kind}.{name}"
+            if name in registry and section in data:
+                component = registry.get(name)
+                problems += [(section, k, v, allowed) for k, v, allowed in component.check(component_table(data, kind, component))]
+    return problems
+
+
+@dataclass(frozen=True)
+class Config:
+    """A resolved, validated configuration.
+
+    Attributes:
+        data: ``{section: {key: value}}`` with every schema key present (dimensional units).
+        source: where it came from (a path, or ``"<dict>"``), for messages and results.
+    """
+
+    data: Mapping[str, Mapping[str, Any]]
+    source: str = "<dict>"
+
+    def __getitem__(self, section: str) -> Mapping[str, Any]:
+        return self.data[section]
+
+    def to_dict(self) -> dict:
+        """A plain nested dict (deep copy), e.g. to store with results."""
+        return copy.deepcopy({k: dict(v) for k, v in self.data.items()})
+
+    def replace(self, overrides: Mapping[str, Any] | None = None, **sections) -> "Config":
+        """A new validated config with ``overrides`` ({"section.key": value}) and/or
+        ``section={key: value}`` keyword tables applied."""
+        flat = dict(overrides or {})
+        for sec, table in sections.items():
+            sec = sec.replace("__", ".")
+            if not isinstance(table, Mapping):
+                raise ConfigError(f"{self.source}: override for section [{sec}] must be a table of key = value, got {table!r}")
+            for k, v in table.items():
+                flat[f"{sec}.{k}"] = v
+        data = self.to_dict()
+        sch = schema()
+        for dotted, value in flat.items():
+            if dotted.startswith(AXES_PREFIX):
+                # One sweep axis: "sweep.axes.SECTION.KEY" (its place in the axis order kept).
+                data["sweep"] = {**data["sweep"], "axes": {**data["sweep"]["axes"], dotted[len(AXES_PREFIX):]: value}}
+                continue
+            sec, _, key = dotted.rpartition(".")
+            if sec not in sch or key not in sch[sec]:
+                moved = _MOVED.get((sec, key))
+                where = f"it moved to {moved}" if moved else f"sections and keys are: {_all_keys_text(sch)}"
+                raise ConfigError(f"{self.source}: --set {dotted}: no such key; {where}")
+            data.setdefault(sec, {})[key] = value
+        return validate(data, self.source)
+
+
+def validate(raw: Mapping[str, Any], source: str = "<dict>") -> Config:
+    """Check a fully resolved nested dict against ``schema()``; returns a ``Config``.
+
+    Every core section and the tables of the selected wind and sensor models are completed
+    with the defaults of the keys that have one; a required key that is missing is an error.
+    """
+    sch = schema()
+    data = _flatten_sections(raw, source)
+    for section, table in data.items():
+        if section not in sch:
+            raise ConfigError(f"{source}: unknown section [{section}]; allowed: {', '.join(sch)}")
+        for key, value in table.items():
+            if key not in sch[section]:
+                moved = _MOVED.get((section, key))
+                if moved:
+                    raise ConfigError(f"{source}: [{section}] {key}: this key moved to {moved}")
+                raise ConfigError(
+                    f"{source}: [{section}] unknown key {key!r}; allowed: {', '.join(sch[section])}"
+                )
+            allowed = sch[section][key].check(value)
+            if allowed is not None:
+                raise ConfigError(f"{source}: [{section}] {key} = {value!r}: must be {allowed}")
+    needed = [*CORE, *_component_sections(data), *data]
+    for section in dict.fromkeys(needed):
+        table = data.setdefault(section, {})
+        for key, spec in sch[section].items():
+            if key in table:
+                continue
+            if spec.required:
+                raise ConfigError(
+                    f"{source}: [{section}] {key} is missing; add it or start the file with"
+                    f" extends = \"scaneagle.toml\""
+                )
+            table[key] = copy.deepcopy(spec.default)
+    for section, key, value, allowed in _check_relations(data):
+        raise ConfigError(f"{source}: [{section}] {key} = {value!r}: must be {allowed}")
+    ordered = {sec: {k: data[sec][k] for k in sch[sec] if k in data[sec]} for sec in sch if sec in data}
+    return Config(ordered, source)
+
+
+def load(config: "str | Path | Mapping | Config", overrides: Mapping[str, Any] | None = None, **sections) -> Config:
+    """A validated ``Config`` from a path, a nested dict or a ``Config``, with overrides applied.
+
+    Args:
+        config: a TOML path, a dict shaped like the TOML (may hold ``extends``), or a Config.
+        overrides: ``{"section.key": value}``.
+        **sections: ``section={key: value}`` tables (use ``wind__linear`` for ``[wind.linear]``).
+    """
+    if isinstance(config, Config):
+        base = config
+    elif isinstance(config, Mapping):
+        raw = _resolve_extends(dict(config), Path.cwd(), "<dict>")
+        base = validate(raw, "<dict>")
+    else:
+        path = Path(config)
+        base = validate(_read(path.resolve()), str(config))
+    if overrides or sections:
+        return base.replace(overrides, **sections)
+    return base
