@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind import config as config_mod
-from uavwind import runtime
+from uavwind import guidance, runtime
 from uavwind.errors import ConfigError
 from uavwind.sweep import executor
 from uavwind.sweep import grid as montecarlo
@@ -280,7 +280,8 @@ def bench(quick: bool = False) -> dict:
     p32 = _workload(quick, **window, **{"simulation.dtype": "float32"})
     t32, r32 = _timed_chunk(p32, label="production float32")
     out["throughput_f32"] = _steps(p32) / t32
-    pad = _workload(quick, **window, **{"guidance.autodiff": True})
+    pad = _workload(quick, **window, **{f"guidance.{name}.autodiff": True for name in STRATEGIES
+                                         if "autodiff" in guidance.get(name).keys})
     tad, rad = _timed_chunk(pad, label="guidance by autodiff")
     out["throughput_autodiff"] = _steps(pad) / tad
     out["autodiff_max_rel_diff_mean_power"] = float(np.nanmax(np.abs(rad["mean_power"] - r64["mean_power"]) / np.abs(r64["mean_power"])))

@@ -56,11 +56,11 @@ def statistics(ds, measure="energy_corrected_power"):
 
 def header(ds, what: str) -> str:
     cfg = ds.uavwind.config
-    g = cfg["guidance"]
+    g = cfg["guidance.horizon"]
     return (f"Grid {ds.sizes['strategy']} strategies x {what} x {ds.sizes['seed']} seeds x {ds.sizes['heading']} headings, "
             f"{cfg['simulation']['duration_s']:g} s flights at {1 / cfg['simulation']['dt_s']:g} Hz; planner: horizon "
             f"{g['horizon_s']:g} s in {g['segments']} segments, {g['iterations']} iterations, rollout step "
-            f"{g['rollout_dt_s']:g} s, prediction {g['prediction']!r}, weight {g['horizon_weight']!r}; wall time "
+            f"{g['rollout_dt_s']:g} s, prediction {g['prediction']!r}, weight {g['weight']!r}; wall time "
             f"{ds.attrs['wall_time_s']:.0f} s on {ds.attrs.get('devices', '?')} CPU devices (shared); code hash "
             f"{code_hash_of(ds)[:12]}.")
 

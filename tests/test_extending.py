@@ -111,11 +111,11 @@ def test_registered_components_are_configurable_and_documented_by_the_schema():
     sch = config.schema()
     assert set(sch["wind.rotating"]) == {"speed_fts", "turn_rate_deg_per_s"}
     assert "bias_fts" in sch["sensors.wind_bias"]
-    assert sch["guidance"]["upwind_gain"].default == 0.5
+    assert sch["guidance.upwind"]["gain"].default == 0.5 and "gain" not in sch["guidance"]
     table = config.markdown_reference()
-    assert "`[wind.rotating]` | `speed_fts`" in table and "`upwind_gain`" in table
-    with pytest.raises(config.ConfigError, match=r"upwind_gain = 2.*must be a number > 0, <= 1"):
-        config.load(_config(wind={"model": "rotating"}, guidance={"strategy": "upwind", "upwind_gain": 2.0}))
+    assert "`[wind.rotating]` | `speed_fts`" in table and "`[guidance.upwind]` | `gain`" in table
+    with pytest.raises(config.ConfigError, match=r"\[guidance.upwind\] gain = 2.*must be a number > 0, <= 1"):
+        config.load(_config(wind={"model": "rotating"}, guidance={"strategy": "upwind"}, guidance__upwind={"gain": 2.0}))
     with pytest.raises(config.ConfigError, match=r"unknown key 'speed'.*speed_fts"):
         config.load(_config(wind={"model": "rotating"}, wind__rotating={"speed": 1.0}))
 
@@ -136,10 +136,10 @@ def test_simulate_a_new_wind_model_with_a_stateful_strategy(components):
     np.testing.assert_allclose(np.hypot(*summary.strategy_state.wind) * prob.scales.speed_fts, SPEED_FTS, rtol=1e-6)
 
 
-def test_strategy_options_come_from_the_guidance_table():
-    cfg = _config(wind={"model": "rotating"}, guidance={"strategy": "upwind", "upwind_gain": 0.25})
+def test_strategy_options_come_from_the_strategys_own_table():
+    cfg = _config(wind={"model": "rotating"}, guidance={"strategy": "upwind"}, guidance__upwind={"gain": 0.25})
     prob = uavwind.problem(cfg)
-    assert prob.strategy == type(guidance.get("upwind"))(gain=0.25)
+    assert float(prob.model.strategies["upwind"].gain) == 0.25 and prob.strategy == guidance.get("upwind")
     # gain 0.25 over 25 updates: the filtered wind is 1 - 0.75^25 of the true one (turn rate 0).
     cfg["wind.rotating"] = {"turn_rate_deg_per_s": 0.0}
     _, summary = _flight(cfg)
@@ -180,14 +180,30 @@ def test_sensor_errors_are_common_to_the_strategies_of_a_seed():
 
 
 def test_sweep_over_a_new_models_key_with_the_new_strategy(components, tmp_path):
-    rates = [0.0, 0.5]
+    """A new wind model's key and the new strategy's option as the sweep's axes; the
+    strategy's declared output is a variable of the dataset."""
+    rates, gains = [0.0, 0.5], [0.25, 0.5]
     cfg = _config(wind={"model": "rotating"})
     cfg["sweep"] = {"strategies": ["reference", "upwind"], "headings_deg": [0.0, 180.0], "seeds": 2,
-                    "axes": {"wind.rotating.turn_rate_deg_per_s": rates}}
+                    "axes": {"wind.rotating.turn_rate_deg_per_s": rates, "guidance.upwind.gain": gains}}
     ds = uavwind.sweep(cfg, out=tmp_path / "out", progress="quiet", devices=1)  # one compile
-    dim = "wind.rotating.turn_rate_deg_per_s"
-    assert ds["mean_power"].dims == ("strategy", dim, "seed", "heading")
-    assert list(ds[dim].values) == rates
+    dim, gain = "wind.rotating.turn_rate_deg_per_s", "guidance.upwind.gain"
+    assert ds["mean_power"].dims == ("strategy", dim, gain, "seed", "heading")
+    assert list(ds[dim].values) == rates and list(ds[gain].values) == gains
+    # The declared output: the filtered wind after 25 updates of gain g in the steady wind
+    # (turn rate 0) is 1 - (1 - g)^25 of the true one; the reference declares none.
+    out = ds["upwind_filtered_wind"]
+    for g in gains:
+        np.testing.assert_allclose(out.sel({"strategy": "upwind", dim: 0.0, gain: g}).values * 134.5,
+                                   20.0 * (1.0 - (1.0 - g) ** 25), rtol=1e-9)
+    assert np.all(np.isnan(out.sel(strategy="reference").values))
+    # A flight of the sweep is the single flight with that option, bit for bit.
+    one = uavwind.simulate({**cfg, "guidance.upwind": {"gain": 0.25}, "wind.rotating": {"turn_rate_deg_per_s": 0.5},
+                            "guidance": {"strategy": "upwind"}, "simulation": {**cfg["simulation"], "heading_deg": 180.0}},
+                           seed_index=1)
+    assert one.mean_power == float(ds["mean_power"].sel({"strategy": "upwind", dim: 0.5, gain: 0.25, "seed": 1,
+                                                          "heading": 180.0}))
+    ds = ds.sel({gain: 0.5})
     # In the steady wind (turn rate 0) the upwind strategy ends into each seed's wind; the
     # reference holds its initial heading.
     final = ds["final_heading_deg"].sel({dim: 0.0})

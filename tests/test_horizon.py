@@ -49,7 +49,7 @@ def test_the_planner_gradient_equals_finite_differences_of_the_rollout():
     """3-D (V_c, Psi_c, gamma_c in two segments, the altitude band's penalty) in the vertical
     gust, the tapered objective, the Taylor prediction."""
     prob, _, state, measurement, context = at_start(CONFIGS / "vertical_gust.toml",
-                                                    {"guidance.strategy": "horizon_3d", "guidance.prediction": "taylor"})
+                                                    {"guidance.strategy": "horizon_3d", "guidance.horizon_3d.prediction": "taylor"})
     strategy = prob.components.strategy
     objective, lo, hi, _ = strategy.planning_problem(measurement, strategy.init(context), context)
     value_and_grad = jax.jit(jax.value_and_grad(objective))
@@ -90,8 +90,8 @@ def test_the_rollout_in_the_true_field_reproduces_the_simulated_flight():
     default 0.5 s rollout step its J differs by the measured rollout error stated here."""
     segments = 3
     over = {"wind.sinusoidal.frequency_rad_per_ft": 2e-3, "guidance.strategy": "clairvoyant",
-            "guidance.segments": segments, "guidance.horizon_s": 4.0 * segments, "guidance.rollout_dt_s": 0.02,
-            "guidance.horizon_weight": "uniform"}
+            "guidance.clairvoyant.segments": segments, "guidance.clairvoyant.horizon_s": 4.0 * segments,
+            "guidance.clairvoyant.rollout_dt_s": 0.02, "guidance.clairvoyant.weight": "uniform"}
     prob, _, _, measurement, context = at_start(PAPER, over)
     strategy = prob.components.strategy
     assert strategy.rollout_steps == 200
@@ -109,6 +109,7 @@ def test_the_rollout_in_the_true_field_reproduces_the_simulated_flight():
     def rollout(model):
         model, state, sensor_key = flight.start(model, key, played, schedule.dt)
         m, ctx = flight.update_inputs(state, model, played, schedule.dt, sensor_key)
+        ctx = ctx._replace(options=context.options)  # the planner's options, not the playback's
         return [dataclasses.replace(strategy, rollout_steps=n).rollout(commands, m.state, ctx, ctx.loop)
                 for n in (200, 8)]  # 8: the default 0.5 s step
 
@@ -173,7 +174,7 @@ def calm_update():
     """One compiled update of ``horizon`` (track prediction, no iterations) at the first update
     in calm air, 5 ft/s fast: ``(update(measurement, state), measurement, context, strategy)``.
     The context holds the closed loop (a function), so the program closes over it."""
-    over = {**CALM, "guidance.strategy": "horizon", "guidance.iterations": 0, "simulation.initial_airspeed_offset_fts": 5.0}
+    over = {**CALM, "guidance.strategy": "horizon", "guidance.horizon.iterations": 0, "simulation.initial_airspeed_offset_fts": 5.0}
     prob, _, _, measurement, context = at_start(SHEAR, over)
     strategy = prob.components.strategy
     return jax.jit(lambda m, s: strategy.update(m, s, context)), measurement, context, strategy
@@ -196,7 +197,8 @@ def test_the_plan_carried_between_updates_is_the_shifted_previous_plan(calm_upda
     command, carried, _ = update(measurement, hold)
     assert float(command.airspeed) == pytest.approx(v0, abs=1e-14)
     # Segments of two updates: the next update is still inside the first segment, no shift.
-    long = dataclasses.replace(strategy, segment_updates=2.0)
+    long = dataclasses.replace(strategy, shift=0)
+    context = context._replace(options=context.options._replace(segment_updates=jnp.asarray(2.0)))
     anchor = long._anchor(previous)
     lo, hi = long._box(anchor, context)
     scale = jnp.stack([context.params.dv_max, context.params.dpsi_max])
@@ -219,13 +221,14 @@ def test_a_non_finite_prediction_holds_the_command_and_is_counted(calm_update):
 
 
 @pytest.mark.parametrize("override, key", [
-    ({"guidance.horizon_s": 6.0}, "horizon_s"),  # 2 segments of 3 s < update_s
-    ({"guidance.rollout_dt_s": 5.0}, "rollout_dt_s"),
-    ({"guidance.segments": 0}, "segments"),
-    ({"guidance.iterations": -1}, "iterations"),
-    ({"guidance.prediction": "oracle"}, "prediction"),
-    ({"guidance.horizon_weight": "exponential"}, "horizon_weight"),
-    ({"guidance.track_samples": 0}, "track_samples"),
+    ({"guidance.horizon.horizon_s": 6.0}, "horizon_s"),  # 2 segments of 3 s < update_s
+    ({"guidance.horizon.rollout_dt_s": 5.0}, "rollout_dt_s"),
+    ({"guidance.horizon.segments": 0}, "segments"),
+    ({"guidance.horizon.iterations": -1}, "iterations"),
+    ({"guidance.horizon.prediction": "oracle"}, "prediction"),
+    ({"guidance.horizon.weight": "exponential"}, "weight"),
+    ({"guidance.horizon.track_samples": 0}, "track_samples"),
+    ({"guidance.horizon_s": 8.0}, "moved to each planner"),  # the flat key of old configs: told where it moved
     ({"guidance.strategy": "horizon_3d", "simulation.flight": "level"}, "flight"),
 ])
 def test_bad_horizon_settings_exit_2(override, key, capsys):

@@ -201,7 +201,7 @@ def test_level_strategies_ignore_the_3d_settings(sim):
     base = {"simulation.duration_s": 40.0, "guidance.strategy": "airspeed+heading"}
     a = sim(str(CONFIGS / "quick.toml"), base)
     b = sim(str(CONFIGS / "quick.toml"), {**base, "guidance.dgamma_max_deg": 1.0, "guidance.altitude_band_ft": [-5.0, 5.0],
-                                          "guidance.objective": "energy"})
+                                          "guidance.airspeed+heading.objective": "energy"})
     assert a.mean_power == b.mean_power and a.final_state == b.final_state
 
 
@@ -209,7 +209,7 @@ def test_level_strategies_ignore_the_3d_settings(sim):
     ({"guidance.dgamma_max_deg": -1.0}, "dgamma_max_deg"),
     ({"guidance.altitude_band_ft": [10.0, 100.0]}, "altitude_band_ft"),
     ({"guidance.strategy": "exact_3d", "simulation.flight": "level"}, "flight"),
-    ({"guidance.objective": "thrust"}, "objective"),
+    ({"guidance.safeguarded_3d.objective": "thrust", "guidance.strategy": "safeguarded_3d"}, "objective"),
 ])
 def test_bad_3d_settings_exit_2(override, key, capsys):
     assert_refused(CONFIGS / "scaneagle.toml", override, key, capsys)

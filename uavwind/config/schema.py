@@ -7,6 +7,10 @@ import math
 
 import numpy as np
 
+from uavwind.guidance import STRATEGIES
+from uavwind.model.dynamics import FLIGHT_MODELS
+from uavwind.model.sensors import SENSORS
+from uavwind.wind import WIND_MODELS
 from uavwind.settings import (
     Key,
     choice,
@@ -133,34 +137,26 @@ def axes_table(doc, example=""):
 HEADING_KEY = "simulation.heading_deg"
 
 
-def _strategies():
-    from uavwind.guidance import STRATEGIES
+# The component kinds, by section: a component of one is chosen by name in the section and
+# has its settings in its own ``[SECTION.NAME]`` table (``Strategy.keys``, ``WindModel.keys``, ...).
+COMPONENTS = {"wind": WIND_MODELS, "sensors": SENSORS, "guidance": STRATEGIES}
 
+
+def _strategies():
     return STRATEGIES.names()
 
 
-def _component_registries() -> dict:
-    """{section: registry} of the components chosen by ``[section] model`` (each with its
-    own ``[section.NAME]`` table); imported late: the components declare their keys with
-    ``settings``, and this module must not import them first."""
-    from uavwind.model.sensors import SENSORS
-    from uavwind.wind import WIND_MODELS
-
-    return {"wind": WIND_MODELS, "sensors": SENSORS}
-
-
 def _wind_models():
-    return _component_registries()["wind"].names()
+    return WIND_MODELS.names()
 
 
 def _sensors():
-    return _component_registries()["sensors"].names()
+    return SENSORS.names()
 
 
 def _flight_models():
-    from uavwind.model.dynamics import FLIGHT_MODELS
-
     return list(FLIGHT_MODELS)
+
 
 
 # The sections every config has.  Components add theirs (``schema``): a wind model its
@@ -244,6 +240,19 @@ _MOVED = {
     ("wind.sinusoidal", "seed"): "[wind] seed",
     ("sweep", "frequencies_rad_per_ft"): '[sweep] axes = {"wind.sinusoidal.frequency_rad_per_ft" = ...}',
     ("sweep", "frequencies_per_chunk"): "[sweep] values_per_chunk",
+    # Strategy options: each strategy reads its own [guidance.NAME] table.
+    ("guidance", "autodiff"): "each one-step strategy's own table, [guidance.NAME] autodiff (e.g. [guidance.exact] autodiff)",
+    ("guidance", "objective"): "each one-step strategy's own table, [guidance.NAME] objective (e.g. [guidance.safeguarded_3d] objective)",
+    ("guidance", "exact_grid"): "[guidance.exact] grid and [guidance.exact_3d] grid (each strategy has its own table)",
+    ("guidance", "exact_grid_gamma"): "[guidance.exact_3d] grid_gamma (each strategy has its own table)",
+    ("guidance", "exact_iterations"): "[guidance.exact] iterations and [guidance.exact_3d] iterations (each strategy has its own table)",
+    ("guidance", "horizon_s"): "each planner's own table, [guidance.NAME] horizon_s (NAME horizon, horizon_3d, clairvoyant or clairvoyant_3d)",
+    ("guidance", "segments"): "each planner's own table, [guidance.NAME] segments (NAME horizon, horizon_3d, clairvoyant or clairvoyant_3d)",
+    ("guidance", "iterations"): "each planner's own table, [guidance.NAME] iterations (NAME horizon, horizon_3d, clairvoyant or clairvoyant_3d)",
+    ("guidance", "rollout_dt_s"): "each planner's own table, [guidance.NAME] rollout_dt_s (NAME horizon, horizon_3d, clairvoyant or clairvoyant_3d)",
+    ("guidance", "horizon_weight"): "each planner's own table, [guidance.NAME] weight (NAME horizon, horizon_3d, clairvoyant or clairvoyant_3d)",
+    ("guidance", "prediction"): "the table of the planners that predict the wind, [guidance.horizon] prediction and [guidance.horizon_3d] prediction",
+    ("guidance", "track_samples"): "the table of the planners that predict the wind, [guidance.horizon] track_samples and [guidance.horizon_3d] track_samples",
 }
 
 
@@ -253,15 +262,10 @@ def schema() -> dict[str, dict[str, Key]]:
     Built on each call, so a wind model, sensor or strategy registered after import (a
     user's own module) is configurable like the built-in ones.
     """
-    from uavwind.guidance import option_keys
-
-    registries = _component_registries()
     out: dict[str, dict[str, Key]] = {}
     for section, keys in CORE.items():
         out[section] = dict(keys)
-        if section == "guidance":
-            out[section].update(option_keys())
-        registry = registries.get(section)
+        registry = COMPONENTS.get(section)
         for name, component in (registry.items() if registry is not None else ()):
             if component.keys:
                 out[f"{section}.{name}"] = dict(component.keys)

@@ -19,13 +19,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 from uavwind.config.files import _flatten_sections, _read, _resolve_extends
-from uavwind.config.schema import AXES_PREFIX, CORE, _MOVED, _all_keys_text, _component_registries, schema
+from uavwind.config.schema import AXES_PREFIX, CORE, _MOVED, _all_keys_text, COMPONENTS, schema
 from uavwind.errors import ConfigError
+from uavwind.guidance import STRATEGIES
+
+
+def flown_strategies(data: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """``[guidance] strategy`` and the ``[sweep] strategies``, each once, in that order."""
+    names = [data.get("guidance", {}).get("strategy"), *data.get("sweep", {}).get("strategies", [])]
+    return [n for n in dict.fromkeys(names) if isinstance(n, str)]
 
 
 def component_names(data: Mapping[str, Mapping[str, Any]], kind: str) -> list[str]:
-    """The names of the ``[kind] model`` setting as a list (a wind model may be a list of
-    fields summed)."""
+    """The names of the components of ``kind`` the config flies: the ``[kind] model``
+    setting as a list (a wind model may be a list of fields summed); for guidance, the
+    strategies (``flown_strategies``)."""
+    if kind == "guidance":
+        return flown_strategies(data)
     name = data.get(kind, {}).get("model")
     return list(name) if isinstance(name, list) else ([] if name is None else [name])
 
@@ -41,9 +51,9 @@ def component_table(data: Mapping[str, Mapping[str, Any]], kind: str, component)
 
 
 def _component_sections(data: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """{section: component} of the selected wind models and sensor model (their tables are required)."""
+    """{section: component} of the components the config flies (their tables are completed with defaults)."""
     out = {}
-    for kind, registry in _component_registries().items():
+    for kind, registry in COMPONENTS.items():
         for name in component_names(data, kind):
             if name in registry and registry.get(name).keys:
                 out[f"{kind}.{name}"] = registry.get(name)
@@ -78,16 +88,13 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
     band = g["altitude_band_ft"]
     if not band[0] <= 0.0 <= band[1]:
         problems.append(("guidance", "altitude_band_ft", band, "[lowest, highest] with lowest <= 0 <= highest (relative to the start)"))
-    from uavwind.guidance import STRATEGIES
-
-    for name in dict.fromkeys([g["strategy"], *data["sweep"]["strategies"]]):
-        problems += [("guidance", k, v, f"{allowed} (for strategy {name!r})") for k, v, allowed in STRATEGIES.get(name).check(g)]
+    for name in flown_strategies(data):
         if STRATEGIES.get(name).commands_flight_path and s["flight"] == "level":
             problems.append(("simulation", "flight", s["flight"],
                              f'"3d" for strategy {name!r}, which commands the flight-path angle (the level model holds gamma at 0)'))
     # The cross-key checks of the components the config flies (a table inherited beside
     # another model, e.g. turbulence.toml's [wind.sinusoidal], is not flown and not checked).
-    for kind, registry in _component_registries().items():
+    for kind, registry in COMPONENTS.items():
         for name in component_names(data, kind):
             section = f"{kind}.{name}"
             if name in registry and section in data:

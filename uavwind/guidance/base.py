@@ -9,8 +9,12 @@ of the compiled flight) with two pure methods, as optax's ``(init, update)`` pai
 ``update`` runs once per update interval with the ``sensors.Measurement`` (the measured
 flight state and wind sample), never the true state; its state (a plan, a filter, a count)
 rides in the flight's scan carry.  The context also carries the closed loop in the true
-field, for the one strategy that is a bound and not a real-time strategy (``clairvoyant``).  A strategy's options are its fields;
-its ``OPTIONS`` say which ``[guidance]`` key sets which field (``configure``).  A stateless strategy is a plain function
+field, for the one strategy that is a bound and not a real-time strategy (``clairvoyant``).
+
+Its settings are its own ``[guidance.NAME]`` table, as a wind model's are ``[wind.NAME]``:
+``STATIC`` options become fields of the configured strategy (``configure(table, scales)``),
+numeric ``OPTIONS`` a pytree (``normalize(table, scales)``, seen as ``context.options``)
+whose leaves can be sweep axes.  A stateless strategy is a plain function
 
     fn(measurement, context) -> (Command, GuidanceEvents)
 
@@ -21,7 +25,7 @@ or class and registering it once: ``@register("name")`` or ``register("name", St
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Mapping, NamedTuple
 
 import jax.numpy as jnp
@@ -65,6 +69,7 @@ class GuidanceContext(NamedTuple):
         loop: the flight's closed loop (``closed_loop.Loop``) in the *true* wind field, what a
             planner rolls out.  A real-time strategy replaces its wind by a prediction from
             the measurements (``horizon``); only the clairvoyant bound flies the true field.
+        options: the strategy's own normalized options (``Strategy.normalize``).
     """
 
     aircraft: Aircraft
@@ -73,6 +78,7 @@ class GuidanceContext(NamedTuple):
     time: Any = None
     actuators: Any = None
     loop: Any = None
+    options: Any = ()
 
 
 class GuidanceEvents(NamedTuple):
@@ -96,19 +102,73 @@ class GuidanceEvents(NamedTuple):
         return cls(false, false, false, false)
 
 
+class Output(NamedTuple):
+    """A per-trajectory output a strategy declares, computed from its final state.
+
+    Attributes:
+        units: CF units of the values ("1" for numbers and counts).
+        long_name: what the values are.
+        take: ``(options, state) -> scalar``: the value of one flight (normalized values;
+            ``options`` the strategy's normalized options, ``state`` its state after the last update).
+    """
+
+    units: str
+    long_name: str
+    take: Callable[[Any, Any], Any]
+
+
+@dataclass(frozen=True)
 class Strategy:
     """Base of the guidance strategies (module docstring).  Subclasses are frozen dataclasses.
 
-    ``OPTIONS`` maps ``[guidance]`` key names to ``(field name, config.Key)``: the key (with
-    its default) sets the field; a key shared by several strategies is one ``Key`` object.
+    A strategy is a component like a wind model or a sensor model: its settings are its own
+    ``[guidance.NAME]`` table (``keys``), split into
+
+    * ``STATIC``: ``{key: (field name, Key)}``, options that shape the compiled program
+      (loop counts, array sizes, choices of algorithm): ``configure`` sets them as fields,
+      so the configured strategy is hashable and a static argument of the flight;
+    * ``OPTIONS``: ``{key: Key}``, the numeric options ``normalize`` turns into a pytree
+      (``context.options`` at an update), each leaf of which can be a sweep axis.
+
+    ``OUTPUTS`` are per-trajectory results computed from the final state (``Output``).
+    ``name`` is set when the strategy is registered.
     """
 
-    OPTIONS: ClassVar[Mapping[str, tuple[str, Key]]] = {}
+    name: str = field(default="", kw_only=True)
+    STATIC: ClassVar[Mapping[str, tuple[str, Key]]] = {}
+    OPTIONS: ClassVar[Mapping[str, Key]] = {}
+    OUTPUTS: ClassVar[Mapping[str, Output]] = {}
+    # Dotted keys of other sections that ``configure``, ``normalize`` and ``check`` read.
+    reads: ClassVar[tuple] = ()
+
+    @property
+    def keys(self) -> dict[str, Key]:
+        """The ``[guidance.NAME]`` table's keys."""
+        return {**{key: spec for key, (_, spec) in self.STATIC.items()}, **self.OPTIONS}
 
     @property
     def commands_flight_path(self) -> bool:
         """Whether the strategy commands gamma (a 3-D strategy: not for ``flight = "level"``)."""
         return False
+
+    def configure(self, table: Mapping[str, Any], scales) -> "Strategy":
+        """This strategy with its ``STATIC`` fields set from its validated table (lists
+        become tuples, so the strategy stays hashable)."""
+        del scales
+        if not self.STATIC:
+            return self
+        static = lambda v: tuple(v) if isinstance(v, list) else v
+        return dataclasses.replace(self, **{field: static(table[key]) for key, (field, _) in self.STATIC.items()})
+
+    def normalize(self, table: Mapping[str, Any], scales) -> Any:
+        """The numeric options as a pytree (through ``scales`` where they have units); none by default."""
+        del table, scales
+        return ()
+
+    def check(self, table: Mapping[str, Any]) -> list:
+        """Rules across the keys of this strategy's table: ``[(key, value, allowed)]``."""
+        del table
+        return []
 
     def init(self, context: GuidanceContext) -> Any:
         """The state before the first update (default: none)."""
@@ -119,25 +179,12 @@ class Strategy:
         """``(Command, state, GuidanceEvents)`` for this update."""
         raise NotImplementedError
 
-    def check(self, table: Mapping[str, Any]) -> list:
-        """Rules of this strategy on the ``[guidance]`` table: ``[(key, value, allowed)]``."""
-        del table
-        return []
-
-    def configure(self, table: Mapping[str, Any]) -> "Strategy":
-        """This strategy with its ``OPTIONS`` fields set from the ``[guidance]`` table
-        (lists become tuples, so the strategy stays hashable)."""
-        if not self.OPTIONS:
-            return self
-        static = lambda v: tuple(v) if isinstance(v, list) else v
-        return dataclasses.replace(self, **{field: static(table[key]) for key, (field, _) in self.OPTIONS.items()})
-
 
 @dataclass(frozen=True)
 class Stateless(Strategy):
     """A strategy from a function ``fn(measurement, context) -> (Command, GuidanceEvents)``."""
 
-    fn: Callable[[Measurement, GuidanceContext], tuple]
+    fn: Callable[[Measurement, GuidanceContext], tuple] | None = None
 
     def update(self, measurement, state, context):
         command, events = self.fn(measurement, context)
@@ -155,7 +202,8 @@ def register(name: str, strategy: "Strategy | Callable | None" = None):
     """
 
     def add(obj):
-        return STRATEGIES.register(name, obj if isinstance(obj, Strategy) else Stateless(obj))
+        strategy = obj if isinstance(obj, Strategy) else Stateless(fn=obj)
+        return STRATEGIES.register(name, dataclasses.replace(strategy, name=name))
 
     return add if strategy is None else add(strategy)
 
@@ -163,21 +211,6 @@ def register(name: str, strategy: "Strategy | Callable | None" = None):
 def get(name: str) -> Strategy:
     """The registered strategy called ``name`` (with its default options)."""
     return STRATEGIES.get(name)
-
-
-def build(name: str, table: Mapping[str, Any]) -> Strategy:
-    """The strategy ``name`` configured from a validated ``[guidance]`` table."""
-    return get(name).configure(table)
-
-
-def option_keys() -> dict[str, Key]:
-    """The ``[guidance]`` keys that the registered strategies read (for the config schema)."""
-    out: dict[str, Key] = {}
-    for name, strategy in STRATEGIES.items():
-        for key, (_, spec) in strategy.OPTIONS.items():
-            if out.setdefault(key, spec) is not spec:
-                raise ValueError(f"strategy {name!r} declares [guidance] {key} differently from another strategy")
-    return out
 
 
 @register("reference")

@@ -11,7 +11,7 @@ in a *prediction* of the wind, on the energy-corrected power e_c = P - d/dt(V^2/
 aircraft it is minus the energy-height rate).  Not the paper's projected power: the
 paper's strategies look one update ahead along a projected path; this one flies the loop.
 
-Objective (``[guidance] horizon_weight``), normalized, T the horizon:
+Objective (its table's ``weight``), normalized, T the horizon:
 
 * ``"uniform"``: J = (int P dt - Delta(V^2/2) - Delta h) / T, the plain mean of e_c.
 * ``"taper"`` (default): J = int w e_c dt / int w dt with w = 1 - t/T; by parts
@@ -24,7 +24,7 @@ Objective (``[guidance] horizon_weight``), normalized, T the horizon:
   taper weights the wind work by the mean over the horizon instead of its end, and in
   steady flight (and in the linear shear) both give the same J.
 
-Predictions (``[guidance] prediction``):
+Predictions (its table's ``prediction``):
 
 * ``"taylor"``: the in-situ sample extended by its gradient and rate,
   W(r, t) = W_0 + G_0 (r - r_0) + W_t0 (t - t_0): what the paper's projection assumes.
@@ -153,22 +153,29 @@ def _push(track: Track, position, velocity, time) -> Track:
                  push(track.valid, jnp.asarray(True)))
 
 
-HORIZON_S = number("horizon/clairvoyant: planning horizon [s], at least segments x update_s", 0.0, lo_open=True,
+HORIZON_S = number("planning horizon [s], at least segments x update_s", 0.0, lo_open=True,
                    example="8.0", default=8.0)
-SEGMENTS = integer("horizon/clairvoyant: piecewise-constant command segments of a plan", 1, example="2", default=2)
-ITERATIONS = integer("horizon/clairvoyant: projected-gradient iterations per update (fixed, so it vmaps)", 0,
+SEGMENTS = integer("piecewise-constant command segments of a plan", 1, example="2", default=2)
+ITERATIONS = integer("projected-gradient iterations per update (fixed, so it vmaps)", 0,
                      example="6", default=6)
-PREDICTION = choice('horizon: the wind a plan is rolled out in, "taylor" (the in-situ sample extended by its gradient '
+PREDICTION = choice('the wind a plan is rolled out in, "taylor" (the in-situ sample extended by its gradient '
                     'and rate) or "track" (that extension scaled by how well it backcasts the samples met along the path)',
                     lambda: list(PREDICTIONS), example='"track"', default="track")
-ROLLOUT_DT_S = number("horizon/clairvoyant: the rollout's RK4 step [s] (at most; a whole number of steps per segment)",
+ROLLOUT_DT_S = number("the rollout's RK4 step [s] (at most; a whole number of steps per segment)",
                       0.0, lo_open=True, example="0.5", default=0.5)
 WEIGHTS = ("taper", "uniform")
-HORIZON_WEIGHT = choice('horizon/clairvoyant: the weight of the energy-corrected power over the horizon, "taper" (1 - t/T) or '
+HORIZON_WEIGHT = choice('the weight of the energy-corrected power over the horizon, "taper" (1 - t/T) or '
                         '"uniform" (the plain mean, whose end-of-horizon wind work a plan can game)',
                         lambda: list(WEIGHTS), example='"taper"', default="taper")
-TRACK_SAMPLES = integer('horizon, prediction = "track": samples kept (one per update, the newest included) for the backcast',
+TRACK_SAMPLES = integer('prediction = "track": samples kept (one per update, the newest included) for the backcast',
                         1, example="4", default=4)
+
+
+class HorizonOptions(NamedTuple):
+    """The planner's numeric option: the segment length in update intervals,
+    horizon_s / (segments update_s)."""
+
+    segment_updates: Any
 
 
 @dataclass(frozen=True)
@@ -180,52 +187,59 @@ class Horizon(Strategy):
         prediction: ``"taylor"``, ``"track"`` or ``"truth"`` (the clairvoyant bound).
         segments: plan segments.
         iterations: optimizer iterations per update.
-        segment_updates: segment length / update interval (horizon_s / (segments update_s)).
+        shift: segments a plan moves by from one update to the next (floor(1 / segment_updates)).
         rollout_steps: RK4 steps per segment (ceil(segment length / rollout_dt_s)).
         track_samples: samples of the ``"track"`` fit.
+        weight: ``"taper"`` or ``"uniform"`` (``weight``).
     """
 
     axes: tuple = (0, 1)
     prediction: str = "track"
     segments: int = 2
     iterations: int = 6
-    segment_updates: float = 1.0
+    shift: int = 1
     rollout_steps: int = 8
     track_samples: int = 4
     weight: str = "taper"
-    OPTIONS: ClassVar = {
-        "horizon_s": ("segment_updates", HORIZON_S),
-        "segments": ("segments", SEGMENTS),
-        "iterations": ("iterations", ITERATIONS),
-        "prediction": ("prediction", PREDICTION),
-        "rollout_dt_s": ("rollout_steps", ROLLOUT_DT_S),
-        "track_samples": ("track_samples", TRACK_SAMPLES),
-        "horizon_weight": ("weight", HORIZON_WEIGHT),
-    }
+    reads: ClassVar = ("guidance.update_s",)
+
+    @property
+    def keys(self):
+        keys = {"horizon_s": HORIZON_S, "segments": SEGMENTS, "iterations": ITERATIONS, "rollout_dt_s": ROLLOUT_DT_S,
+                "weight": HORIZON_WEIGHT}
+        if self.prediction != "truth":  # the clairvoyant flies the true field
+            keys.update(prediction=PREDICTION, track_samples=TRACK_SAMPLES)
+        return keys
 
     @property
     def commands_flight_path(self) -> bool:
         return GAMMA in self.axes
 
-    def configure(self, table):
+    def normalize(self, table, scales):
+        del scales  # a ratio of two durations
+        return HorizonOptions(table["horizon_s"] / table["segments"] / table["guidance.update_s"])
+
+    def configure(self, table, scales):
         segment_s = table["horizon_s"] / table["segments"]
+        truth = self.prediction == "truth"
         return dataclasses.replace(
             self,
-            prediction=self.prediction if self.prediction == "truth" else table["prediction"],
+            prediction=self.prediction if truth else table["prediction"],
             segments=int(table["segments"]),
             iterations=int(table["iterations"]),
-            segment_updates=float(segment_s / table["update_s"]),
+            shift=math.floor(table["guidance.update_s"] / segment_s + 1e-9),
             rollout_steps=max(1, math.ceil(segment_s / table["rollout_dt_s"] - 1e-9)),
-            track_samples=int(table["track_samples"]),
-            weight=table["horizon_weight"],
+            track_samples=self.track_samples if truth else int(table["track_samples"]),
+            weight=table["weight"],
         )
 
     def check(self, table):
         segment_s = table["horizon_s"] / table["segments"]
+        update_s = table["guidance.update_s"]
         out = []
-        if segment_s < table["update_s"] * (1.0 - 1e-9):
+        if segment_s < update_s * (1.0 - 1e-9):
             out.append(("horizon_s", table["horizon_s"], f"at least segments x update_s = {table['segments']} x "
-                        f"{table['update_s']:g} s (a segment is at least one update long: the first is what is flown)"))
+                        f"{update_s:g} s (a segment is at least one update long: the first is what is flown)"))
         if table["rollout_dt_s"] > segment_s * (1.0 + 1e-9):
             out.append(("rollout_dt_s", table["rollout_dt_s"], f"at most the segment length horizon_s / segments = {segment_s:g} s"))
         return out
@@ -251,7 +265,7 @@ class Horizon(Strategy):
     def _box(self, state, context):
         """(lo, hi), each (segments, n): the box of u (module docstring)."""
         p, ac = context.params, context.aircraft
-        reach = jnp.asarray([(j + 1) * self.segment_updates for j in range(self.segments)], state.airspeed.dtype)[:, None]
+        reach = (jnp.arange(1, self.segments + 1, dtype=state.airspeed.dtype) * context.options.segment_updates)[:, None]
         full = jnp.stack([p.dv_max, p.dpsi_max, p.dgamma_max])[None, :] * reach
         lower = jnp.stack([jnp.clip(v_min(ac) - state.airspeed, -full[:, 0], full[:, 0]), -full[:, 1],
                            jnp.clip(-GAMMA_MAX - state.flight_path, -full[:, 2], full[:, 2])], axis=1)
@@ -274,8 +288,7 @@ class Horizon(Strategy):
 
     def _warm(self, plan, state, context, lo, hi):
         """u of the previous plan shifted by one update (module docstring), clipped to the box."""
-        shift = math.floor(1.0 / self.segment_updates + 1e-9)
-        shifted = plan[jnp.asarray([min(j + shift, self.segments - 1) for j in range(self.segments)])]
+        shifted = plan[jnp.asarray([min(j + self.shift, self.segments - 1) for j in range(self.segments)])]
         delta = jnp.stack([shifted[:, 0] - state.airspeed, wrap_angle(shifted[:, 1] - state.heading),
                            shifted[:, 2] - state.flight_path], axis=1)
         u = jnp.stack([delta[:, i] for i in self.axes], axis=1) / self._scale(context.params)
@@ -302,7 +315,7 @@ class Horizon(Strategy):
         be associated differently by different programs, and change last bits with the
         batch size)."""
         dtype = flight.airspeed.dtype
-        tau = self.segment_updates * context.params.update_interval
+        tau = context.options.segment_updates * context.params.update_interval
         dt = tau / self.rollout_steps
         n = self.segments * self.rollout_steps
         zero = jnp.zeros((), dtype)

@@ -2,8 +2,8 @@
 
 Each is a solver of the one-step problem (``problem.OneStepProblem``) over its decision
 axes, written once for n = 1, 2 or 3 decision coordinates, and registered by name with its
-options as fields (``[guidance] autodiff``, ``objective``, ``exact_grid``, ``exact_grid_gamma``,
-``exact_iterations``).
+options as fields, set from its own ``[guidance.NAME]`` table (``autodiff``, ``objective``;
+``exact`` and ``exact_3d`` also ``grid``, ``iterations`` and, in 3-D, ``grid_gamma``).
 
 * ``airspeed`` (B_1), ``heading`` (B_2), ``airspeed+heading`` (B_3, Scenario-1): the
   paper's single shot (T2^T T2)^-1 T2^T (-T1), which for a non-singular T2 is the Newton
@@ -19,12 +19,13 @@ options as fields (``[guidance] autodiff``, ``objective``, ``exact_grid``, ``exa
 * In 3-D (the paper's B_4, which it derives and never flies): ``airspeed+heading+gamma``
   (the single shot with the 3 x 3 T2), ``safeguarded_3d`` and ``exact_3d`` (a 9 x 25 x 7
   grid), over (dV, dPsi, dgamma) with the 3-D projected power, |dgamma| <= dgamma_max and
-  the altitude band as bounds (``problem``).  ``[guidance] objective = "energy"`` makes any
+  the altitude band as bounds (``problem``).  ``objective = "energy"`` in its table makes any
   of them minimize the energy-corrected projected power instead of the paper's I.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -83,12 +84,12 @@ def _axes_of(name: str) -> tuple:
 
 
 AUTODIFF = boolean(
-    "second-order strategies: T1/T2 by jax.grad/jax.hessian instead of the closed form (same numbers to round-off; for benchmarks)",
+    "T1/T2 by jax.grad/jax.hessian instead of the closed form (same numbers to round-off; for benchmarks)",
     example="false", default=False,
 )
 OBJECTIVES = ("power", "energy")
 OBJECTIVE = choice(
-    'one-step strategies: "power" minimizes the paper\'s projected power I; "energy" the energy-corrected J = I - '
+    '"power" minimizes the paper\'s projected power I; "energy" the energy-corrected J = I - '
     "d/dt(V^2/2 + h), which no descent lowers (in the level-flight problem the two coincide)",
     lambda: list(OBJECTIVES), example='"power"', default="power",
 )
@@ -100,14 +101,14 @@ class OneStep(Strategy):
 
     Attributes:
         axes: decision coordinates (indices into ``DECISIONS``; with gamma, 3-D).
-        autodiff: second-order terms by autodiff (``[guidance] autodiff``).
-        objective: ``"power"`` (the paper's I) or ``"energy"`` (``[guidance] objective``).
+        autodiff: second-order terms by autodiff (its table's ``autodiff``).
+        objective: ``"power"`` (the paper's I) or ``"energy"`` (its table's ``objective``).
     """
 
     axes: tuple = (0, 1)
     autodiff: bool = False
     objective: str = "power"
-    OPTIONS: ClassVar = {"autodiff": ("autodiff", AUTODIFF), "objective": ("objective", OBJECTIVE)}
+    STATIC: ClassVar = {"autodiff": ("autodiff", AUTODIFF), "objective": ("objective", OBJECTIVE)}
 
     @property
     def commands_flight_path(self) -> bool:
@@ -174,6 +175,7 @@ register("safeguarded_3d", Safeguarded(_axes_of("airspeed+heading+gamma")))
 
 
 _BACKTRACK = (1.0, 0.5, 0.25, 0.125)
+GRID_GAMMA = integer("grid points in dgamma of the initial search", 2, example="7", default=7)
 TIE = 1e-12  # relative: grid points within this of the best count as ties -> smallest adjustment
 
 
@@ -183,28 +185,37 @@ class Exact(OneStep):
 
     Attributes:
         axes, autodiff, objective: as ``OneStep``.
-        grid: grid points per level-flight decision coordinate over its box (``[guidance] exact_grid``).
-        grid_gamma: grid points in dgamma of the 3-D instance (``[guidance] exact_grid_gamma``).
-        iterations: projected-Newton refinements (``[guidance] exact_iterations``).
+        grid: grid points per level-flight decision coordinate over its box (``grid``).
+        grid_gamma: grid points in dgamma of the 3-D instance (``grid_gamma``).
+        iterations: projected-Newton refinements (``iterations``).
     """
 
     grid: tuple = (9, 25)
     grid_gamma: int = 7
     iterations: int = 8
-    OPTIONS: ClassVar = {
-        "exact_grid": ("grid", integers("exact: grid points per decision coordinate (dV, dPsi) of the initial search", 2,
-                                        example="[9, 25]", default=[9, 25])),
-        "exact_grid_gamma": ("grid_gamma", integer("exact_3d: grid points in dgamma of the initial search", 2,
-                                                   example="7", default=7)),
-        "exact_iterations": ("iterations", integer("exact: projected-Newton refinements of the best grid point", 0,
-                                                   example="8", default=8)),
-        **OneStep.OPTIONS,
+    STATIC: ClassVar = {
+        "grid": ("grid", integers("grid points per level-flight decision coordinate (dV, dPsi) of the initial search", 2,
+                                  example="[9, 25]", default=[9, 25])),
+        "iterations": ("iterations", integer("projected-Newton refinements of the best grid point", 0,
+                                             example="8", default=8)),
+        **OneStep.STATIC,
     }
+
+    @property
+    def keys(self):
+        keys = super().keys
+        if self.commands_flight_path:
+            keys["grid_gamma"] = GRID_GAMMA
+        return keys
+
+    def configure(self, table, scales):
+        configured = super().configure(table, scales)
+        return dataclasses.replace(configured, grid_gamma=table["grid_gamma"]) if self.commands_flight_path else configured
 
     def check(self, table):
         n = len([a for a in self.axes if a != GAMMA])
-        grid = table["exact_grid"]
-        return [] if len(grid) == n else [("exact_grid", grid, f"a list of {n} integers >= 2, one per decision coordinate")]
+        grid = table["grid"]
+        return [] if len(grid) == n else [("grid", grid, f"a list of {n} integers >= 2, one per decision coordinate")]
 
     def update(self, measurement, state, context):
         prob = self.problem(measurement, context)

@@ -25,7 +25,6 @@ from uavwind.results.variables import (
     EVENT_DIM,
     GUIDANCE_EVENT_NAMES,
     LABELS,
-    VARIABLES,
 )
 from uavwind.runtime import versions
 
@@ -65,7 +64,7 @@ def sweep_template(plan):
     data = {
         name: xr.Variable(plan.dims + v.dims, np.full(plan.shape + tuple(coords[d].size for d in v.dims), v.fill, v.dtype),
                           v.attrs)
-        for name, v in VARIABLES.items()
+        for name, v in plan.variables.items()
     }
     return xr.Dataset(data, coords=coords, attrs=sweep_attrs(plan))
 
@@ -113,7 +112,7 @@ def chunk_dataset(plan, chunk, arrays):
     Args:
         arrays: ``montecarlo.run_chunk``'s ``{name: array shaped like the chunk's block}``.
     """
-    return xr.Dataset({name: (plan.dims + v.dims, arrays[name]) for name, v in VARIABLES.items()})
+    return xr.Dataset({name: (plan.dims + v.dims, arrays[name]) for name, v in plan.variables.items()})
 
 
 def chunk_region(plan, chunk) -> dict:

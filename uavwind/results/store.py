@@ -39,6 +39,8 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from uavwind import runtime
 from uavwind.results.dataset import chunk_region, sweep_template
 from uavwind.results.simulation import SUMMARY_CSV, SWEEP_STORE, TRAJECTORY_NPZ
@@ -259,7 +261,7 @@ class Store:
 def chunk_encoding(plan, ds) -> dict:
     """The zarr encoding of a plan's dataset ``ds``: one zarr chunk per work chunk."""
     block = dict(zip(plan.dims, plan.chunk_shape(plan.chunks[0])))
-    return {name: {"chunks": tuple(block.get(d, ds.sizes[d]) for d in ds[name].dims)} for name in VARIABLES}
+    return {name: {"chunks": tuple(block.get(d, ds.sizes[d]) for d in ds[name].dims)} for name in plan.variables}
 
 
 def _layout(plan) -> dict:
@@ -450,7 +452,7 @@ def mask_unfinished(ds, manifest: dict | None):
             continue
         region = {d: slice(*sl) for d, sl in slices.items()}
         for name, var in ds.data_vars.items():
-            ds[name][{d: r for d, r in region.items() if d in var.dims}] = VARIABLES[name].fill
+            ds[name][{d: r for d, r in region.items() if d in var.dims}] = VARIABLES[name].fill if name in VARIABLES else np.nan  # a strategy's output: float
     ds.attrs["finished_chunks"] = len(listed)
     ds.attrs["complete"] = int(len(listed) == len(layout))
     return ds

@@ -93,6 +93,31 @@ VARIABLES: dict[str, Variable] = {v.name: v for v in (
     Variable("final_airspeed_fts", "ft/s", "final airspeed", lambda s, p: p.scales.to_fts(s.final.airspeed)),
 )}
 
+
+
+def strategy_variables(strategies) -> dict[str, Variable]:
+    """The output variables of a sweep of ``strategies`` (configured ``Strategy`` objects):
+    ``VARIABLES`` and one row per output a strategy declares (``Strategy.OUTPUTS``), NaN for
+    the strategies that do not declare it.  A strategy's output may not take a name of
+    ``VARIABLES``, and two strategies that declare one name must declare the same units."""
+    out = dict(VARIABLES)
+    for strategy in strategies:
+        for name, o in strategy.OUTPUTS.items():
+            if name in VARIABLES:
+                raise ValueError(f"strategy {strategy.name!r} declares output {name!r}, a name of the sweep's own variables")
+            if name in out and out[name].units != o.units:
+                raise ValueError(f"strategies declare output {name!r} with units {out[name].units!r} and {o.units!r}")
+            out.setdefault(name, Variable(name, o.units, o.long_name, lambda s, p, n=name: s.outputs[n],
+                                          description=f"declared by strategy {strategy.name!r} (NaN for strategies "
+                                                      "that do not declare it)"))
+    return out
+
+
+def output_names(strategies) -> tuple:
+    """The names of the outputs ``strategies`` declare, sorted (each flight carries all of them)."""
+    return tuple(sorted({name for s in strategies for name in s.OUTPUTS}))
+
+
 # (long_name, units) of the coordinates that label rather than measure.
 LABELS = {
     "strategy": ("guidance strategy", "1"),

@@ -68,6 +68,8 @@ class Model(NamedTuple):
         initial: the initial flight state.
         sensors: the sensor model's parameters.
         envelope: the envelope the health counters check.
+        strategies: ``{strategy name: its normalized options}`` of the strategies the
+            config flies (``Strategy.normalize``); a flight reads its own strategy's.
     """
 
     aircraft: Aircraft
@@ -77,6 +79,7 @@ class Model(NamedTuple):
     initial: FlightState
     sensors: Any = ()
     envelope: Envelope = Envelope()
+    strategies: Any = ()
 
 
 class Components(NamedTuple):
@@ -160,6 +163,7 @@ class Summary(NamedTuple):
         health: the counters.
         final_command: the last command.
         strategy_state: the strategy's state after its last update.
+        outputs: ``{name: value}`` of the strategy's declared ``OUTPUTS``, from its final state.
     """
 
     mean_power: jnp.ndarray
@@ -170,6 +174,7 @@ class Summary(NamedTuple):
     health: Health
     final_command: Command
     strategy_state: Any = ()
+    outputs: Any = ()
 
 
 class Record(NamedTuple):
@@ -196,13 +201,20 @@ def _loop(model: Model, components: Components) -> Loop:
                 components.flight, components.unpowered)
 
 
-def _context(model: Model, components: Components | None = None, state: "SimState | None" = None, t=None) -> GuidanceContext:
-    """The guidance context; at an update (``state`` given) with the time, the actuator state
-    and the closed loop (``GuidanceContext``)."""
+def strategy_options(model: Model, strategy: Strategy):
+    """The normalized options of ``strategy`` (``()`` where it has none)."""
+    return model.strategies[strategy.name] if strategy.name in (model.strategies or {}) else ()
+
+
+def _context(model: Model, strategy: Strategy, components: Components | None = None, state: "SimState | None" = None,
+             t=None) -> GuidanceContext:
+    """The guidance context of ``strategy``; at an update (``state`` given) with the time,
+    the actuator state and the closed loop (``GuidanceContext``)."""
+    options = strategy_options(model, strategy)
     if state is None:
-        return GuidanceContext(model.aircraft, model.guidance, reference_command(model))
+        return GuidanceContext(model.aircraft, model.guidance, reference_command(model), options=options)
     return GuidanceContext(model.aircraft, model.guidance, reference_command(model), t, state.actuators,
-                           _loop(model, components))
+                           _loop(model, components), options)
 
 
 def init(model: Model, strategy: Strategy) -> SimState:
@@ -224,7 +236,7 @@ def init(model: Model, strategy: Strategy) -> SimState:
         command=command,
         health=Health(jnp.int32(0), jnp.int32(0), zeros3, zeros3, jnp.zeros(4, jnp.int32), jnp.int32(0), jnp.int32(0), jnp.int32(0)),
         step=jnp.int32(0),
-        strategy_state=strategy.init(_context(model)),
+        strategy_state=strategy.init(_context(model, strategy)),
     )
 
 
@@ -259,7 +271,7 @@ def update_inputs(state: SimState, model: Model, components: Components, dt: flo
     t = state.step * dt
     wind = components.wind_model.sample(model.wind, state.flight.position, t)
     measurement = components.sensors.measure(jax.random.fold_in(sensor_key, state.step), state.flight, wind, model.sensors)
-    return measurement, _context(model, components, state, t)
+    return measurement, _context(model, components.strategy, components, state, t)
 
 
 def guide(state: SimState, model: Model, components: Components, dt: float, sensor_key) -> SimState:
@@ -329,8 +341,11 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
     corrected = jnp.where(ok, (final.work.power - kinetic - final.work.climb) / duration, jnp.nan)
     w = final.work
     energy_rate = jnp.where(ok, (w.power - w.drag - w.wind + w.updraft) / duration, jnp.nan)
+    strategy = components.strategy
+    options = strategy_options(model, strategy)
+    outputs = {name: out.take(options, final.strategy_state) for name, out in strategy.OUTPUTS.items()}
     summary = Summary(mean_power, corrected, energy_rate, final.flight, final.work, final.health, final.command,
-                      final.strategy_state)
+                      final.strategy_state, outputs)
     if record:
         flat = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), records)
         return summary, flat

@@ -1,4 +1,10 @@
+"""A validated config normalized into a ``Problem``: everything one flight needs.
 
+Each component normalizes its own table through ``model.normalization.Scales`` (the only
+unit conversion): the wind model its ``[wind.NAME]`` table, the sensor model its
+``[sensors.NAME]``, every strategy the config flies its ``[guidance.NAME]`` (its static
+options configure it, its numeric options become ``Model.strategies[name]``).
+"""
 
 from __future__ import annotations
 
@@ -9,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from uavwind import guidance, wind
-from uavwind.config.validation import Config, component_names, component_table
+from uavwind.config.validation import Config, component_names, component_table, flown_strategies
 from uavwind.guidance.base import GuidanceParams
 from uavwind.model import sensors
 from uavwind.model.aircraft import Aircraft, reference_flight_path, v_ref
@@ -37,6 +43,8 @@ class Problem:
         scales: the normalization, for reporting.
         base_seed: base seed of the wind realizations and sensor errors (``[wind] seed``).
         config: the resolved config it came from.
+        strategies: ``{name: configured strategy}`` of every strategy the config flies
+            (``[guidance] strategy`` and ``[sweep] strategies``).
     """
 
     model: Model
@@ -46,6 +54,7 @@ class Problem:
     scales: Scales
     base_seed: int
     config: Config
+    strategies: Any = None
 
     @property
     def wind_model(self) -> wind.WindModel:
@@ -107,16 +116,20 @@ def normalize(cfg: Config) -> Problem:
     wind_model, wind_spec = _component("wind", wind.WIND_MODELS, cfg, scales)
     sensor_model, sensor_params = _component("sensors", sensors.SENSORS, cfg, scales)
     envelope = Envelope(a["load_factor_max"], scales.length(sim["envelope_altitude_ft"]))
-    model = Model(aircraft, cast(gains), cast(params), cast(wind_spec), initial, cast(sensor_params), cast(envelope))
+    tables = {name: component_table(cfg.data, "guidance", guidance.get(name)) for name in flown_strategies(cfg.data)}
+    strategies = {name: guidance.get(name).configure(table, scales) for name, table in tables.items()}
+    options = {name: guidance.get(name).normalize(table, scales) for name, table in tables.items()}
+    model = Model(aircraft, cast(gains), cast(params), cast(wind_spec), initial, cast(sensor_params), cast(envelope),
+                  cast(options))
     steps_per_update = round(gd["update_s"] / sim["dt_s"])
     schedule = Schedule(
         dt=float(scales.time(sim["dt_s"])),
         steps_per_update=int(steps_per_update),
         updates=int(round(sim["duration_s"] / gd["update_s"])),
     )
-    components = Components(wind_model, guidance.build(gd["strategy"], gd), sensor_model, sim["flight"],
+    components = Components(wind_model, strategies[gd["strategy"]], sensor_model, sim["flight"],
                             unpowered=a["power_max"] == a["power_min"])
-    return Problem(model, schedule, components, dtype, scales, int(cfg["wind"]["seed"]), cfg)
+    return Problem(model, schedule, components, dtype, scales, int(cfg["wind"]["seed"]), cfg, strategies)
 
 
 def wind_key(base_seed: int, seed_index):

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind.errors import ConfigError
-from uavwind.results.variables import VARIABLES
+from uavwind.results.variables import output_names
 from uavwind.simulation.flight import run
 from uavwind.simulation.problem import wind_key
 from uavwind.sweep.grid import Chunk, Plan, _chunk_indices, axis_arrays, trajectory_model
@@ -25,11 +25,16 @@ def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, compone
     compiled program): a per-trajectory ``lax.switch`` would evaluate every strategy at every
     update, and its 6-way select made results depend on the batch size.
     """
+    names = output_names([c.strategy for c in components])
+
     def one(idx, flight):
         model = trajectory_model(base_model, axis_leaves, leaf_ids, idx)
-        # The strategies' states differ in structure and are not results: dropped, so the
-        # strategies' summaries stack.
-        return run(model, wind_key(base_seed, idx[-2]), flight, schedule)._replace(strategy_state=())
+        summary = run(model, wind_key(base_seed, idx[-2]), flight, schedule)
+        # The strategies' states differ in structure and are results only through their
+        # declared outputs (NaN where a strategy declares none of a name): so the summaries stack.
+        nan = jnp.full((), jnp.nan, jnp.float64)
+        outputs = {n: jnp.asarray(summary.outputs[n], jnp.float64) if n in summary.outputs else nan for n in names}
+        return summary._replace(strategy_state=(), outputs=outputs)
 
     per_strategy = [jax.vmap(lambda i, c=c: one(i, c))(indices[s]) for s, c in enumerate(components)]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *per_strategy)
@@ -119,7 +124,7 @@ def run_chunk(p: Plan, chunk: Chunk, n_devices: int | None = None) -> dict[str, 
     """Simulate one chunk.
 
     Returns:
-        ``{name: array}`` of every variable of ``variables.VARIABLES``, of its dtype, shaped
+        ``{name: array}`` of every variable of ``p.variables``, of its dtype, shaped
         like the chunk's block followed by the variable's own dimensions.
     """
     n_strategies = len(p.strategies)
@@ -132,7 +137,7 @@ def run_chunk(p: Plan, chunk: Chunk, n_devices: int | None = None) -> dict[str, 
     # Elementwise, so taking before reshaping gives the same bits; the casts are exact (the
     # flight counts in int32, a float32 run's powers widen to float64).
     block = lambda a: a.reshape(shape + a.shape[1:])
-    return {name: block(np.asarray(v.take(summary, p.problem), v.dtype)) for name, v in VARIABLES.items()}
+    return {name: block(np.asarray(v.take(summary, p.problem), v.dtype)) for name, v in p.variables.items()}
 
 
 def iterate(p: Plan, n_devices: int | None = None) -> Iterator[tuple[Chunk, dict[str, np.ndarray]]]:

@@ -30,8 +30,7 @@ import numpy as np
 from uavwind.config.schema import HEADING_KEY, axis_values, key_spec
 from uavwind.config.validation import Config
 from uavwind.errors import ConfigError
-from uavwind.guidance import build
-from uavwind.results.variables import key_metadata
+from uavwind.results.variables import strategy_variables, key_metadata
 from uavwind.simulation.problem import Problem, normalize
 
 FIXED_DIMS = ("strategy", "seed", "heading")
@@ -88,6 +87,7 @@ class Plan:
         dims: result dimensions, ``(strategy, *axes, seed, heading)``.
         shape: the grid shape in ``dims`` order.
         chunks: the work chunks.
+        variables: the output variables (``variables.strategy_variables`` of the strategies).
     """
 
     config: Config
@@ -99,6 +99,7 @@ class Plan:
     dims: tuple
     shape: tuple
     chunks: tuple
+    variables: dict
 
     @property
     def trajectories(self) -> int:
@@ -129,10 +130,12 @@ def _axis(cfg: Config, base: Problem, name: str, key: str, values) -> Axis:
     per_value = []
     for v in values:
         prob = normalize(cfg.replace({key: v}))
-        if (prob.schedule, prob.components, prob.dtype) != (base.schedule, base.components, base.dtype):
+        if (prob.schedule, prob.components, prob.strategies, prob.dtype) != (base.schedule, base.components,
+                                                                               base.strategies, base.dtype):
             raise ConfigError(
                 f"{cfg.source}: [sweep] axis {key} = {v!r} changes the time grid, a component (wind model, "
-                "strategy or its options, sensor model) or the dtype; an axis may only change parameter values"
+                "strategy, sensor model), a static option of one (a loop count, an array size, a choice of "
+                "algorithm) or the dtype; an axis may only change parameter values: run one sweep per value instead"
             )
         leaves = jax.tree_util.tree_leaves(prob.model)
         if [np.shape(x) for x in leaves] != [np.shape(x) for x in base_leaves]:
@@ -154,7 +157,7 @@ def plan(cfg: Config) -> Plan:
     sw = cfg["sweep"]
     base = normalize(cfg)
     strategies = tuple(sw["strategies"])
-    components = tuple(base.components._replace(strategy=build(name, cfg["guidance"])) for name in strategies)
+    components = tuple(base.components._replace(strategy=base.strategies[name]) for name in strategies)
     axes = [_axis(cfg, base, key_spec(k).dim or k, k, axis_values(spec)) for k, spec in sw["axes"].items()]
     axes.append(_axis(cfg, base, "heading", HEADING_KEY, heading_values(sw["headings_deg"])))
     names = [a.name for a in axes]
@@ -183,7 +186,11 @@ def plan(cfg: Config) -> Plan:
     chunks = []
     for combo in itertools.product(*ranges):
         chunks.append(Chunk(len(chunks), dict(zip(dims[1:-2], combo))))
-    return Plan(cfg, base, strategies, components, tuple(axes), sw["seeds"], dims, shape, tuple(chunks))
+    try:
+        variables = strategy_variables([c.strategy for c in components])
+    except ValueError as e:
+        raise ConfigError(f"{cfg.source}: [sweep] strategies: {e}") from None
+    return Plan(cfg, base, strategies, components, tuple(axes), sw["seeds"], dims, shape, tuple(chunks), variables)
 
 
 def _chunk_indices(p: Plan, chunk: Chunk) -> np.ndarray:
