@@ -86,8 +86,9 @@ def _imports() -> dict[str, set[str]]:
 
 def test_the_module_graph_has_no_cycle():
     graph = _imports()
-    assert "uavwind.results" in graph["uavwind.store"] and "uavwind.store" not in graph["uavwind.results"]
-    assert "uavwind.dataset" in graph["uavwind.store"] and not graph["uavwind.dataset"] & {"uavwind.store", "uavwind.api"}
+    store, dataset = "uavwind.results.store", "uavwind.results.dataset"
+    assert "uavwind.results.simulation" in graph[store] and store not in graph["uavwind.results.simulation"]
+    assert dataset in graph[store] and not graph[dataset] & {store, "uavwind.api"}
     done, path = set(), []
 
     def visit(m):

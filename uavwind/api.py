@@ -15,12 +15,7 @@ import numpy as np
 from uavwind import config as config_mod
 from uavwind import errors, runtime
 from uavwind.model.aircraft import trim_power
-from uavwind.results.simulation import (
-    SUMMARY_CSV,
-    TRAJECTORY_NPZ,
-    SimulationResult,
-    finite_or_none,
-)
+from uavwind.results.simulation import SUMMARY_CSV, TRAJECTORY_NPZ, SimulationResult, finite_or_none
 from uavwind.results.variables import CONTROL_NAMES, GUIDANCE_EVENT_NAMES
 from uavwind.runtime import versions
 from uavwind.simulation.flight import run

@@ -11,15 +11,7 @@ from uavwind.guidance import STRATEGIES
 from uavwind.model.dynamics import FLIGHT_MODELS
 from uavwind.model.sensors import SENSORS
 from uavwind.wind import WIND_MODELS
-from uavwind.settings import (
-    Key,
-    choice,
-    integer,
-    is_number,
-    names,
-    number,
-    vector,
-)
+from uavwind.settings import Key, choice, integer, is_number, names, number, vector
 
 
 def strategy_list(doc, example=""):

@@ -25,11 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind.guidance.projected_power import LevelWind, projected_power, q_level
-from uavwind.guidance.projected_power_3d import (
-    derivatives_3d,
-    projected_power_3d,
-    projection_is_singular_3d,
-)
+from uavwind.guidance.projected_power_3d import derivatives_3d, projected_power_3d, projection_is_singular_3d
 from uavwind.guidance.second_order import derivatives
 from uavwind.model.aircraft import v_min
 from uavwind.model.dynamics import FlightState

@@ -31,16 +31,8 @@ import jax
 import jax.numpy as jnp
 
 from uavwind.guidance.base import GuidanceContext, GuidanceEvents
-from uavwind.guidance.projected_power import (
-    LevelWind,
-    projected_power,
-    projection_is_singular,
-)
-from uavwind.guidance.projected_power_3d import (
-    derivatives_3d,
-    projected_power_3d,
-    projection_is_singular_3d,
-)
+from uavwind.guidance.projected_power import LevelWind, projected_power, projection_is_singular
+from uavwind.guidance.projected_power_3d import derivatives_3d, projected_power_3d, projection_is_singular_3d
 from uavwind.guidance.second_order import derivatives
 from uavwind.model.aircraft import v_min
 from uavwind.model.sensors import Measurement

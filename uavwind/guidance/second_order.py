@@ -33,12 +33,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from uavwind.guidance.projected_power import (
-    LevelWind,
-    projected_position,
-    projection_is_singular,
-    q_level,
-)
+from uavwind.guidance.projected_power import LevelWind, projected_position, projection_is_singular, q_level
 from uavwind.model.aircraft import Aircraft
 from uavwind.numerics import matvec
 

@@ -22,14 +22,7 @@ import jax.numpy as jnp
 
 from uavwind.model import tracking
 from uavwind.model.aircraft import Aircraft, drag
-from uavwind.model.dynamics import (
-    Controls,
-    FlightState,
-    attitude,
-    derivatives,
-    rk4_step,
-    wind_rates,
-)
+from uavwind.model.dynamics import Controls, FlightState, attitude, derivatives, rk4_step, wind_rates
 from uavwind.model.tracking import Command, TrackingGains
 from uavwind.wind.base import WindSample
 

@@ -19,13 +19,7 @@ import numpy as np
 import xarray as xr
 
 from uavwind.model.aircraft import trim_power
-from uavwind.results.variables import (
-    CONTROL_DIM,
-    CONTROL_NAMES,
-    EVENT_DIM,
-    GUIDANCE_EVENT_NAMES,
-    LABELS,
-)
+from uavwind.results.variables import CONTROL_DIM, CONTROL_NAMES, EVENT_DIM, GUIDANCE_EVENT_NAMES, LABELS
 from uavwind.runtime import versions
 
 

@@ -16,13 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from uavwind.guidance.base import GuidanceContext, GuidanceParams, Strategy
-from uavwind.model.aircraft import (
-    Aircraft,
-    load_factor,
-    reference_flight_path,
-    v_min,
-    v_ref,
-)
+from uavwind.model.aircraft import Aircraft, load_factor, reference_flight_path, v_min, v_ref
 from uavwind.model.closed_loop import Loop, Work, advance, vector_field
 from uavwind.model.dynamics import Controls, FlightState
 from uavwind.model.sensors import SensorModel

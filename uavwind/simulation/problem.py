@@ -20,15 +20,9 @@ from uavwind.guidance.base import GuidanceParams
 from uavwind.model import sensors
 from uavwind.model.aircraft import Aircraft, reference_flight_path, v_ref
 from uavwind.model.dynamics import FlightState
-from uavwind.model.tracking import TrackingGains
-from uavwind.simulation.flight import (
-    SENSOR_STREAM,
-    Components,
-    Envelope,
-    Model,
-    Schedule,
-)
 from uavwind.model.normalization import Scales, isa_density
+from uavwind.model.tracking import TrackingGains
+from uavwind.simulation.flight import SENSOR_STREAM, Components, Envelope, Model, Schedule
 
 
 @dataclass(frozen=True)

@@ -30,13 +30,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from uavwind.settings import choice, number
-from uavwind.wind.base import (
-    WindModel,
-    WindSample,
-    deterministic,
-    horizontal_unit,
-    register,
-)
+from uavwind.wind.base import WindModel, WindSample, deterministic, horizontal_unit, register
 
 PROFILES = ("linear", "power", "log")
 

@@ -30,15 +30,7 @@ import jax.numpy as jnp
 from uavwind.numerics import dot
 from uavwind.settings import choice, number, vector
 from uavwind.trig import sincos
-from uavwind.wind.base import (
-    PHASE_READS,
-    WindModel,
-    WindSample,
-    horizontal_unit,
-    phase_limit,
-    register,
-    stream,
-)
+from uavwind.wind.base import PHASE_READS, WindModel, WindSample, horizontal_unit, phase_limit, register, stream
 
 NAME = "gust"
 SHAPES = ("one_minus_cosine", "pulse", "sinusoidal")

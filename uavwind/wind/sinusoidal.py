@@ -21,14 +21,7 @@ import jax.numpy as jnp
 from uavwind.numerics import dot
 from uavwind.settings import number, vector
 from uavwind.trig import sincos
-from uavwind.wind.base import (
-    PHASE_READS,
-    WindModel,
-    WindSample,
-    horizontal_unit,
-    phase_limit,
-    register,
-)
+from uavwind.wind.base import PHASE_READS, WindModel, WindSample, horizontal_unit, phase_limit, register
 
 
 class SinusoidalSpec(NamedTuple):

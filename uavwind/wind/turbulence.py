@@ -63,15 +63,7 @@ import numpy as np
 from uavwind.numerics import dot, matvec
 from uavwind.settings import boolean, choice, integer, number, number_or
 from uavwind.trig import sincos
-from uavwind.wind.base import (
-    PHASE_READS,
-    WindModel,
-    WindSample,
-    horizontal_unit,
-    phase_limit,
-    register,
-    stream,
-)
+from uavwind.wind.base import PHASE_READS, WindModel, WindSample, horizontal_unit, phase_limit, register, stream
 
 NAME = "turbulence"
 SPECTRA = ("von_karman", "dryden")
