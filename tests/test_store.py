@@ -163,10 +163,10 @@ def test_code_hash_covers_every_module_of_the_package(tmp_path, monkeypatch):
     copy = tmp_path / "uavwind"
     shutil.copytree(provenance.PACKAGE_ROOT, copy, ignore=shutil.ignore_patterns("__pycache__", "configs"))
     here = provenance.code_hash()
-    monkeypatch.setattr(store, "PACKAGE_ROOT", copy)
+    monkeypatch.setattr(provenance, "PACKAGE_ROOT", copy)
     assert provenance.code_hash() == here  # the same sources by the same relative paths
     sources = sorted(copy.rglob("*.py"))
-    assert {"plots.py", "variables.py", "guidance/base.py", "wind/sinusoidal.py"} <= {f.relative_to(copy).as_posix() for f in sources}
+    assert {"results/plots.py", "results/variables.py", "guidance/base.py", "wind/sinusoidal.py"} <= {f.relative_to(copy).as_posix() for f in sources}
     seen = {here}
     for f in sources:
         text = f.read_text()

@@ -323,8 +323,8 @@ def _no_flights(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a dry run compiled or flew")
 
-    monkeypatch.setattr(montecarlo, "_executable", refuse)
-    monkeypatch.setattr(montecarlo, "run_chunk", refuse)
+    monkeypatch.setattr(executor, "_executable", refuse)
+    monkeypatch.setattr(executor, "run_chunk", refuse)
     monkeypatch.setattr(api, "sweep", refuse)
 
 
@@ -375,7 +375,7 @@ def test_sweep_prints_its_cost_before_the_first_compile_and_records_its_throughp
         print("COMPILE", file=sys.stderr)
         return compile_calls(*args, **kwargs)
 
-    monkeypatch.setattr(montecarlo, "_executable", marked)
+    monkeypatch.setattr(executor, "_executable", marked)
     api.sweep(QUICK, SMALL, progress="lines")  # the small_sweep grid: its programs are compiled already
     err = capsys.readouterr().err
     assert "work: 16 flights" in err and err.index("work: 16 flights") < err.index("compiling") < err.index("COMPILE")
