@@ -43,41 +43,30 @@ def _velocity_at(params, positions):
     return jax.vmap(lambda r: T.sample(params, r, 0.0).velocity)(positions)
 
 
-# ------------------------------------------------------------------ closed form vs autodiff
+# ------------------------------------------------------------------ the field's structure
+# (Its closed-form gradient and rate against autodiff, for these settings and in sums, are
+# tests/test_components.py's.)
 
-FIELD_CASES = {
-    "von_karman": ({}, "turbulence"),
-    "dryden-frozen": ({"wind.turbulence.spectrum": "dryden", "wind.turbulence.frozen": True}, "turbulence"),
-    "low-altitude": ({"wind.turbulence.altitude_ft": 300.0, "wind.turbulence.modes": 64}, "turbulence"),
-    "sum": ({"wind.turbulence.modes": 64, "wind.gust.shape": "pulse", "wind.gust.amplitude_fts": [3.0, -2.0, 8.0],
-             "wind.boundary_layer.profile": "log"}, ["boundary_layer", "turbulence", "gust", "sinusoidal"]),
-}
+@jax.jit
+def _gradients(spec, key, positions, times):
+    """The closed-form gradient of the realization of ``spec`` from ``key`` at every point."""
+    return jax.vmap(T.sample, in_axes=(None, 0, 0))(T.realize(spec, key), positions, times).gradient
 
 
-@pytest.mark.parametrize("case", list(FIELD_CASES))
-def test_gradient_and_rate_equal_autodiff(case):
-    overrides, model = FIELD_CASES[case]
-    prob = _problem(overrides, model)
-    m = prob.wind_model
-    params = m.realize(prob.model.wind, wind_key(3, 1))
+@pytest.mark.parametrize("overrides", [
+    {},
+    {"wind.turbulence.spectrum": "dryden", "wind.turbulence.frozen": True},
+    {"wind.turbulence.altitude_ft": 300.0, "wind.turbulence.modes": 64},
+], ids=["von_karman", "dryden-frozen", "low-altitude"])
+def test_the_field_is_divergence_free(overrides):
+    """Every mode's amplitude is perpendicular to its wave vector, so the trace of the
+    gradient vanishes: to 1e-13 of the largest entry at every point (tests/test_components.py
+    checks this gradient against jacfwd to 1e-12 of the same entry)."""
     pos, t = _points(11, 16, 30.0)
-
-    @jax.jit
-    def both(r, s):
-        sample = m.sample(params, r, s)
-        velocity = lambda r_, s_: m.sample(params, r_, s_).velocity
-        return sample, jax.jacfwd(velocity, argnums=0)(r, s), jax.jvp(lambda s_: velocity(r, s_), (s,), (jnp.ones_like(s),))[1]
-
-    for k in range(pos.shape[0]):
-        sample, jac, rate = both(pos[k], t[k])
-        # Relative to the largest entry: the sums over modes cancel, so entrywise relative error is ill-posed.
-        np.testing.assert_allclose(sample.gradient, jac, rtol=0, atol=1e-12 * float(np.max(np.abs(jac))))
-        np.testing.assert_allclose(sample.rate, rate, rtol=0, atol=1e-12 * max(float(np.max(np.abs(rate))), 1e-300))
-        if case != "sum":
-            # Divergence-free: every mode's amplitude is perpendicular to its wave vector.
-            assert abs(float(jnp.trace(sample.gradient))) <= 1e-13 * float(np.max(np.abs(jac)))
-    if case.startswith("dryden-frozen"):
-        assert float(np.max(np.abs(rate))) == 0.0
+    gradient = np.asarray(_gradients(_problem(overrides).model.wind, wind_key(3, 1), pos, t))
+    for g in gradient:
+        assert abs(float(np.trace(g))) <= 1e-13 * float(np.max(np.abs(g)))
+    assert float(np.max(np.abs(gradient))) > 0.0
 
 
 def test_the_field_is_its_modes_written_out_and_carried_with_the_mean_wind():

@@ -1,9 +1,9 @@
-"""Wind fields (NOTES section 5): closed-form gradients and rates against autodiff, and the
-realization contract (vmap = loop, dtype independence, common random numbers over frequency)."""
+"""Wind fields (NOTES section 5): the sinusoid and the linear field against their formulas, and
+the realization contract (vmap = loop, dtype independence, common random numbers over
+frequency).  The closed-form gradients and rates of every registered model against autodiff
+are tests/test_components.py's."""
 
 from __future__ import annotations
-
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -38,53 +38,9 @@ def _points(seed, n=N_POINTS, extent=20.0):
     return jnp.asarray(pos), jnp.asarray(t)
 
 
-def _fields():
-    """(id, wind model, realized params) cases covering every registered deterministic model
-    and the sinusoidal family at several frequencies with a nonzero phase drift."""
-    rng = np.random.default_rng(42)
-    cases = []
-    for i in range(3):
-        lw = LinearWind(
-            jnp.asarray(rng.normal(0, 0.2, 3)), jnp.asarray(rng.normal(0, 0.05, (3, 3))), jnp.asarray(rng.normal(0, 0.1, 3))
-        )
-        cases.append((f"linear-{i}", wind.get("linear"), lw))
-    uni = LinearWind(jnp.asarray([0.05, 0.15, -0.01]), jnp.zeros((3, 3)), jnp.zeros(3))
-    cases.append(("uniform", wind.get("uniform"), uni))
-    cases.append(("none", wind.get("none"), LinearWind(jnp.zeros(3), jnp.zeros((3, 3)), jnp.zeros(3))))
-    sm = wind.get("sinusoidal")
-    for f in FREQUENCIES_RAD_PER_FT:
-        for seed in (0, 3):
-            params = sm.realize(_spec(f, phase_rate=0.7), wind_key(seed, 1))
-            cases.append((f"sinusoidal-{f:g}-seed{seed}", sm, params))
-    return cases
-
-
-FIELDS = _fields()
-
-
-@partial(jax.jit, static_argnums=0)
-def _sample_and_jacobians(model, params, pos, t):
-    velocity = lambda r, s: model.sample(params, r, s).velocity
-    jac_r = jax.vmap(jax.jacfwd(velocity, argnums=0))(pos, t)
-    jac_t = jax.vmap(jax.jacfwd(velocity, argnums=1))(pos, t)
-    samples = jax.vmap(lambda r, s: model.sample(params, r, s))(pos, t)
-    return samples, jac_r, jac_t
-
-
-@pytest.mark.parametrize("model, params", [c[1:] for c in FIELDS], ids=[c[0] for c in FIELDS])
-def test_closed_form_gradient_and_rate_equal_autodiff(model, params):
-    pos, t = _points(7)
-    samples, jac_r, jac_t = _sample_and_jacobians(model, params, pos, t)
-    assert samples.gradient.shape == (N_POINTS, 3, 3) and samples.rate.shape == (N_POINTS, 3)
-    for k in range(N_POINTS):
-        jr, jt = np.asarray(jac_r[k]), np.asarray(jac_t[k])
-        np.testing.assert_allclose(np.asarray(samples.gradient[k]), jr, rtol=0, atol=1e-12 * max(1.0, np.abs(jr).max()))
-        np.testing.assert_allclose(np.asarray(samples.rate[k]), jt, rtol=0, atol=1e-12 * max(1.0, np.abs(jt).max()))
-
-
 def test_sinusoidal_rate_is_nontrivial():
     """With a phase drift the time derivative and the gradient are both nonzero (so the
-    autodiff comparison above is not 0 == 0)."""
+    autodiff comparison of tests/test_components.py is not 0 == 0)."""
     sm = wind.get("sinusoidal")
     params = sm.realize(_spec(0.05, phase_rate=0.7), wind_key(0, 1))
     pos, t = _points(8)

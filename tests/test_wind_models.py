@@ -1,11 +1,11 @@
-"""The boundary-layer and gust fields (issue #13 item 2): closed-form gradients and rates
-against autodiff, the profiles and shapes against their formulas written here, the
-realization contract, bad input, sweep axes and configs/shear_layer.toml."""
+"""The boundary-layer and gust fields (issue #13 item 2): the profiles and shapes against their
+formulas written here, the realization contract, bad input, sweep axes and
+configs/shear_layer.toml.  Their closed-form gradients and rates against autodiff (at points
+on both sides of the floor and of the 1-cosine's ends) are tests/test_components.py's."""
 
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -24,7 +24,6 @@ from uavwind.sweep import grid as montecarlo
 BASE = CONFIGS / "scaneagle.toml"
 SCALES = Scales(speed_fts=V_N_FTS, weight_lb=44.0)
 LENGTH_FT = V_N_FTS**2 / G_FTS2  # the normalized length unit
-N_POINTS = 64
 
 
 def _table(name, **settings):
@@ -43,83 +42,6 @@ def _sample_ft(name, params, position_ft, time_s=0.0):
     """The sample at a dimensional point, the wind in ft/s and its gradient in 1/s."""
     s = wind.get(name).sample(params, jnp.asarray(np.asarray(position_ft) / LENGTH_FT), jnp.asarray(time_s))
     return np.asarray(s.velocity) * V_N_FTS, np.asarray(s.gradient) * G_FTS2 / V_N_FTS, np.asarray(s.rate)
-
-
-@partial(jax.jit, static_argnums=0)
-def _sample_and_jacobians(model, params, pos, t):
-    velocity = lambda r, s: model.sample(params, r, s).velocity
-    jac_r = jax.vmap(jax.jacfwd(velocity, argnums=0))(pos, t)
-    jac_t = jax.vmap(jax.jacfwd(velocity, argnums=1))(pos, t)
-    return jax.vmap(lambda r, s: model.sample(params, r, s))(pos, t), jac_r, jac_t
-
-
-def _boundary_layer_points(rng, height_ft, floor_ft):
-    """Altitude changes h putting z = height + h below the ground, on both sides of the
-    floor z0 (within a few z0) and up to 2,000 ft; x, y anywhere."""
-    z_ft = np.concatenate([
-        rng.uniform(-30.0, 0.0, 8),
-        floor_ft * rng.uniform(0.2, 0.99, 12),
-        floor_ft * rng.uniform(1.01, 5.0, 12),
-        rng.uniform(1.0, 2000.0, N_POINTS - 32),
-    ])
-    pos_ft = np.column_stack([rng.uniform(-5e3, 5e3, N_POINTS), rng.uniform(-5e3, 5e3, N_POINTS), z_ft - height_ft])
-    return pos_ft, z_ft
-
-
-def _gust_points(rng, settings):
-    """Points whose distance s along the front lies on both sides of 0, d and 2 d (the
-    ends of the 1-cosine shapes) and across several lengths."""
-    d, start = settings["length_ft"], settings["start_ft"]
-    s = np.concatenate([e + d * rng.uniform(-0.02, 0.02, 8) for e in (0.0, d, 2 * d)] + [d * rng.uniform(-2, 4, N_POINTS - 24)])
-    a = math.radians(settings["front_direction_deg"])
-    n, across = np.array([math.sin(a), math.cos(a), 0.0]), np.array([math.cos(a), -math.sin(a), 0.0])
-    pos_ft = (start + s)[:, None] * n + rng.uniform(-3e3, 3e3, N_POINTS)[:, None] * across
-    pos_ft[:, 2] = rng.uniform(-500.0, 500.0, N_POINTS)
-    return pos_ft, s
-
-
-PROFILES = [
-    ("linear", {"profile": "linear", "shear_per_s": 0.07, "direction_deg": 30.0}),
-    ("power", {"profile": "power", "exponent": 0.142857, "direction_deg": 200.0}),
-    ("log", {"profile": "log", "roughness_ft": 2.0, "direction_deg": 90.0}),
-]
-SHAPES = [
-    ("one_minus_cosine", {"shape": "one_minus_cosine", "amplitude_fts": [3.0, -4.0, 12.0], "front_direction_deg": 90.0}),
-    ("pulse", {"shape": "pulse", "amplitude_fts": [0.0, 0.0, 10.0], "front_direction_deg": 135.0, "length_ft": 120.0}),
-    ("sinusoidal", {"shape": "sinusoidal", "amplitude_fts": [1.0, 2.0, 10.0], "front_direction_deg": 10.0, "start_ft": -40.0}),
-]
-
-
-def _cases():
-    rng = np.random.default_rng(2024)
-    cases = []
-    for label, settings in PROFILES:
-        t = _table("boundary_layer", **settings)
-        pos_ft, _ = _boundary_layer_points(rng, t["height_ft"], t["roughness_ft"])
-        cases.append((f"boundary_layer-{label}", "boundary_layer", settings, pos_ft))
-    for label, settings in SHAPES:
-        pos_ft, _ = _gust_points(rng, _table("gust", **settings))
-        cases.append((f"gust-{label}", "gust", settings, pos_ft))
-    return cases
-
-
-CASES = _cases()
-
-
-@pytest.mark.parametrize("name, settings, pos_ft", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
-def test_closed_form_gradient_and_rate_equal_autodiff(name, settings, pos_ft):
-    """Gradient = jacfwd in position, rate = jacfwd in time (zero), to 1e-12 relative, at
-    points on both sides of the floor / the 1-cosine ends."""
-    params = _params(name, **settings)
-    pos = jnp.asarray(pos_ft / LENGTH_FT)
-    t = jnp.asarray(np.random.default_rng(1).uniform(0.0, 300.0, N_POINTS))
-    samples, jac_r, jac_t = _sample_and_jacobians(wind.get(name), params, pos, t)
-    jr, jt = np.asarray(jac_r), np.asarray(jac_t)
-    assert np.abs(jr).max() > 1e-3  # the gradient is not trivially 0 == 0
-    for k in range(N_POINTS):
-        np.testing.assert_allclose(np.asarray(samples.gradient[k]), jr[k], rtol=0, atol=1e-12 * max(1.0, np.abs(jr[k]).max()))
-    np.testing.assert_array_equal(np.asarray(samples.rate), 0.0)
-    np.testing.assert_array_equal(jt, 0.0)
 
 
 # ---------------------------------------------------------------- boundary layer
