@@ -28,12 +28,19 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental.compilation_cache import compilation_cache
 
 from uavwind import config as config_mod
 from uavwind import guidance, runtime
+from uavwind.api import problem
 from uavwind.errors import ConfigError
+from uavwind.guidance.check import _samples
+from uavwind.guidance.projected_power import projected_power
+from uavwind.guidance.second_order import derivatives
+from uavwind.simulation import flight
+from uavwind.simulation.problem import wind_key
 from uavwind.sweep import executor
-from uavwind.sweep import grid as montecarlo
+from uavwind.sweep import grid
 
 STRATEGIES = ["reference", "airspeed", "airspeed+heading"]
 
@@ -52,7 +59,7 @@ def _workload(quick: bool, **over):
     }
     sets["sweep.values_per_chunk"] = len(sets["sweep.axes.wind.sinusoidal.frequency_rad_per_ft"])  # one chunk
     sets.update(over)
-    return montecarlo.plan(config_mod.load(base, sets))
+    return grid.plan(config_mod.load(base, sets))
 
 
 def _say(text):
@@ -95,7 +102,7 @@ def _numpy_baseline():
 def numpy_inputs(plan, strategy_index: int = 0):
     """The NumPy baseline's inputs for every trajectory of one strategy of the plan's chunk."""
     prob = plan.problem
-    idx = montecarlo._chunk_indices(plan, plan.chunks[0]).reshape(len(plan.strategies), -1, len(plan.dims))[strategy_index]
+    idx = grid._chunk_indices(plan, plan.chunks[0]).reshape(len(plan.strategies), -1, len(plan.dims))[strategy_index]
     freq_axis, head_axis = plan.axes[-2], plan.axes[-1]
     fleaf = next(iter(freq_axis.leaves))
     hleaf = next(iter(head_axis.leaves))
@@ -107,7 +114,7 @@ def numpy_inputs(plan, strategy_index: int = 0):
         ls[fleaf] = freq_axis.leaves[fleaf][i[-3]]
         ls[hleaf] = head_axis.leaves[hleaf][i[-1]]
         m = jax.tree_util.tree_unflatten(treedef, ls)
-        return m._replace(wind=prob.wind_model.realize(m.wind, montecarlo.wind_key(prob.base_seed, i[-2])))
+        return m._replace(wind=prob.wind_model.realize(m.wind, wind_key(prob.base_seed, i[-2])))
 
     models = jax.vmap(model_at)(jnp.asarray(idx))  # leaves stacked over trajectories
     wind = {k: np.asarray(v) for k, v in models.wind._asdict().items()}
@@ -130,10 +137,6 @@ def _guidance_calls(n=10_000, seconds=2.0):
     """Calls per second of the closed-form T1/T2 and of jax.grad/jax.hessian, batch of n:
     the two are called in turn for ``seconds`` and each rate is from its median call time
     (so a slow spell of a shared machine hits both alike)."""
-    from uavwind.api import problem
-    from uavwind.guidance.check import _samples
-    from uavwind.guidance.projected_power import projected_power
-    from uavwind.guidance.second_order import derivatives
 
     prob = problem(config_mod.CONFIG_DIR / "scaneagle.toml")
     ac, params = prob.model.aircraft, prob.model.guidance
@@ -165,9 +168,6 @@ def _planner_calls(n=256, seconds=2.0) -> dict:
     """Guidance calls per second of ``exact`` and ``horizon`` (its default settings), batch of
     n flights at their first update in quick.toml's sinusoid (headings spread over the
     circle), called in turn for ``seconds``, each rate from its median call time."""
-    from uavwind.api import problem
-    from uavwind.simulation import flight
-    from uavwind.simulation.problem import wind_key
 
     heads = jnp.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     calls = {}
@@ -202,8 +202,6 @@ def _wind_queries(batch=1024, seconds=1.5) -> dict:
     batch of points each in its own realization (as a sweep's flights are): the turbulence
     at each of ``WIND_QUERY_MODES`` modes and, for scale, the paper's sinusoid.  The fields
     are timed in turn for ``seconds`` each round and each rate is from its median call."""
-    from uavwind.api import problem
-    from uavwind.simulation.problem import wind_key
 
     fields = {f"turbulence_{m}": {"wind.model": "turbulence", "wind.turbulence.modes": m} for m in WIND_QUERY_MODES}
     fields["sinusoidal"] = {}
@@ -240,7 +238,6 @@ def _compile_times(plan):
 
     One compile per device (each runs its own single-device program), one after the other
     as a sweep does."""
-    from jax.experimental.compilation_cache import compilation_cache
 
     _, calls = executor.device_calls(plan, plan.chunks[0])
     old = jax.config.jax_compilation_cache_dir
@@ -342,7 +339,7 @@ def bench(quick: bool = False) -> dict:
 
 
 def _paper_trajectory_steps() -> int:
-    p = montecarlo.plan(config_mod.load(config_mod.CONFIG_DIR / "paper.toml"))
+    p = grid.plan(config_mod.load(config_mod.CONFIG_DIR / "paper.toml"))
     return p.trajectories * p.problem.schedule.steps
 
 

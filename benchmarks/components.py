@@ -28,7 +28,8 @@ import uavwind
 from benchmarks import bench
 from uavwind.model import closed_loop, dynamics, tracking
 from uavwind.simulation import flight
-from uavwind.sweep import grid as montecarlo
+from uavwind.simulation.problem import wind_key
+from uavwind.sweep import grid
 
 
 def _nudge(args, out):
@@ -66,11 +67,11 @@ def components(plan, batch: int):
     guided = plan.components[plan.strategies.index("airspeed+heading")]
     # The first ``batch`` trajectories of the reference strategy, their parameters as the
     # sweep builds them.
-    indices = montecarlo._chunk_indices(plan, plan.chunks[0]).reshape(len(plan.strategies), -1, len(plan.dims))[0, :batch]
-    leaf_ids, axis_leaves = montecarlo.axis_arrays(plan)
+    indices = grid._chunk_indices(plan, plan.chunks[0]).reshape(len(plan.strategies), -1, len(plan.dims))[0, :batch]
+    leaf_ids, axis_leaves = grid.axis_arrays(plan)
     idx = jnp.asarray(indices)
-    models = jax.vmap(lambda i: montecarlo.trajectory_model(prob.model, axis_leaves, leaf_ids, i))(idx)
-    keys = jax.vmap(lambda i: montecarlo.wind_key(prob.base_seed, i[-2]))(idx)
+    models = jax.vmap(lambda i: grid.trajectory_model(prob.model, axis_leaves, leaf_ids, i))(idx)
+    keys = jax.vmap(lambda i: wind_key(prob.base_seed, i[-2]))(idx)
 
     @jax.jit
     @jax.vmap

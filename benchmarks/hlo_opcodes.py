@@ -12,10 +12,10 @@ import re
 import uavwind
 from uavwind import config
 from uavwind.sweep import executor
-from uavwind.sweep import grid as montecarlo
+from uavwind.sweep import grid
 
 uavwind.setup()
-plan = montecarlo.plan(config.load(config.CONFIG_DIR / "quick.toml", {
+plan = grid.plan(config.load(config.CONFIG_DIR / "quick.toml", {
     "sweep.strategies": ["reference", "airspeed", "airspeed+heading"],
     "sweep.headings_deg": {"start": 0.0, "stop": 360.0, "step": 22.5},
     "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-4, 1e-3],

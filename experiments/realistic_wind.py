@@ -26,7 +26,7 @@ import uavwind
 from uavwind.model.aircraft import v_ref
 from uavwind.results import metrics, plots, provenance, store
 from uavwind.results.variables import key_metadata
-from uavwind.sweep import grid as montecarlo
+from uavwind.sweep import grid
 from uavwind.wind import turbulence as T
 
 HERE = Path(__file__).resolve().parent
@@ -63,7 +63,7 @@ def run(config: str, out: Path, resume: bool, overrides=None):
         cfg = uavwind.config.load(path, overrides or {})
         written = json.loads(manifest.read_text())
         same = written.get("config_hash") == provenance.config_hash(cfg.to_dict())
-        if same and len(written.get("chunks", {})) == len(montecarlo.plan(cfg).chunks):
+        if same and len(written.get("chunks", {})) == len(grid.plan(cfg).chunks):
             return uavwind.open_sweep(out)
     exists = manifest.exists()
     uavwind.sweep(path, overrides or {}, out=out, resume=resume and exists, overwrite=not (resume and exists))

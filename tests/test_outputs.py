@@ -20,7 +20,7 @@ import uavwind
 from uavwind import config
 from uavwind.results import dataset, metrics, plots
 from uavwind.results.variables import key_metadata
-from uavwind.sweep import grid as montecarlo
+from uavwind.sweep import grid
 
 PACKAGE = Path(uavwind.__file__).resolve().parent
 WORDED = {"aircraft.power_rate_frac_per_s": "1/s"}  # documented as "fraction of power_max per second"
@@ -49,7 +49,7 @@ def test_key_units_follow_the_name_and_agree_with_the_documented_units():
 def test_extra_axes_are_coordinates_with_their_key_units():
     cfg = config.load(CONFIGS / "quick.toml", {"sweep.axes": {"wind.sinusoidal.eps_m": [0.1, 0.3],
                                                               "aircraft.bank_rate_deg_per_s": [5.0, 10.0]}})
-    plan = montecarlo.plan(cfg)
+    plan = grid.plan(cfg)
     coords = dataset.sweep_template(plan).coords
     assert coords["wind.sinusoidal.eps_m"].attrs == {"long_name": "relative amplitude of the speed modulation", "units": "1",
                                                      "key": "wind.sinusoidal.eps_m"}
@@ -103,6 +103,23 @@ def test_the_module_graph_has_no_cycle():
 
     for m in sorted(graph):
         visit(m)
+
+
+# The layers of README.md's Layout, in order: a module imports only from its own layer and
+# the ones above it (the leaves first, the public faces last).
+LAYERS = (("uavwind.errors", "uavwind.numerics", "uavwind.trig", "uavwind.registry", "uavwind.settings", "uavwind.runtime"),
+          ("uavwind.wind",), ("uavwind.model",), ("uavwind.guidance",), ("uavwind.config",), ("uavwind.simulation",),
+          ("uavwind.results",), ("uavwind.sweep",), ("uavwind.api", "uavwind.cli", "uavwind.__main__"))
+
+
+def test_imports_flow_down_the_layers():
+    def layer(module):
+        return next(i for i, names in enumerate(LAYERS) if any(module == n or module.startswith(n + ".") for n in names))
+
+    graph = _imports()
+    assert all(any(m == n or m.startswith(n + ".") for names in LAYERS for n in names) for m in graph if m != "uavwind")
+    upward = [(m, d) for m, deps in graph.items() if m != "uavwind" for d in deps if layer(d) > layer(m)]
+    assert not upward, f"imports against the layers: {upward}"
 
 
 STRATEGIES = ["reference", "airspeed", "heading", "airspeed+heading"]

@@ -21,7 +21,7 @@ from uavwind.results import metrics
 from uavwind.results.simulation import SUMMARY_CSV
 from uavwind.results.variables import VARIABLES
 from uavwind.sweep import executor
-from uavwind.sweep import grid as montecarlo
+from uavwind.sweep import grid
 
 QUICK = CONFIGS / "quick.toml"
 SMALL = {
@@ -154,7 +154,7 @@ def test_run_chunk_the_stored_dataset_and_the_table_have_the_same_variables(smal
     table's dtype and dimensions, and run_chunk's values are the stored ones bit for bit."""
     _, out = small_sweep
     back = open_sweep(out)
-    plan = montecarlo.plan(config.load(QUICK, SMALL))
+    plan = grid.plan(config.load(QUICK, SMALL))
     chunk = plan.chunks[1]
     arrays = executor.run_chunk(plan, chunk)
     assert set(arrays) == set(back.data_vars) == set(VARIABLES)
@@ -399,7 +399,7 @@ def test_estimate_uses_only_comparable_measurements_and_a_resumed_directory_firs
     from uavwind.sweep import cost
 
     key = cost.machine_key(len(executor.devices()), "float64")
-    wind = cost.wind_class(montecarlo.plan(config.load(QUICK, COST)))
+    wind = cost.wind_class(grid.plan(config.load(QUICK, COST)))
     assert wind == "sinusoidal wind, 6 parameters"
     chunk_flights = 3 * 2 * 2 * 4  # strategies x (frequencies per chunk) x seeds x headings
     cost.record(key, rate=1e3, compile_s=5.0, chunk_flights=chunk_flights * 5, config="x", wind=wind)  # too far from 48
@@ -413,7 +413,7 @@ def test_estimate_uses_only_comparable_measurements_and_a_resumed_directory_firs
     assert not est.rough and "chunks of 96 flights" in est.source
     assert est.seconds == pytest.approx(7.0 + COST_FLIGHTS * COST_STEPS / 2e5)
     # A resumed directory: its finished chunk is not counted and its own time measures the rest.
-    plan = montecarlo.plan(config.load(QUICK, COST))
+    plan = grid.plan(config.load(QUICK, COST))
     manifest = {"chunks": {"0": {}}, "wall_time_s": 12.0}
     est = cost.estimate(plan, devices=2, done={0}, manifest=manifest)
     first = chunk_flights * COST_STEPS

@@ -23,7 +23,7 @@ from uavwind.errors import ConfigError
 from uavwind.model.normalization import Scales
 from uavwind.simulation import problem
 from uavwind.simulation.problem import wind_key
-from uavwind.sweep import grid as montecarlo
+from uavwind.sweep import grid
 from uavwind.wind import turbulence as T
 
 SCANEAGLE = CONFIGS / "scaneagle.toml"
@@ -405,20 +405,20 @@ def test_bad_turbulence_on_the_command_line_exits_2_with_one_message(key, value,
     ("wind.turbulence.spectrum", ["von_karman", "dryden"], ("dryden", "length_scale")),  # the standard L: 2,500 / 1,750 ft
 ])
 def test_turbulence_settings_are_ordinary_sweep_axes(key, values, changed):
-    p = montecarlo.plan(config.load(CONFIGS / "turbulence.toml", {"sweep.axes": {key: values}}))
+    p = grid.plan(config.load(CONFIGS / "turbulence.toml", {"sweep.axes": {key: values}}))
     (axis, _) = p.axes
     names = {f"wind.{f}" for f in T.TurbulenceSpec._fields}
     paths = [".".join(str(getattr(k, "name", k)) for k in path) for path, _ in
              jax.tree_util.tree_flatten_with_path(p.problem.model)[0]]
     assert {paths[i] for i in axis.leaves} == {f"wind.{f}" for f in changed} and names >= {paths[i] for i in axis.leaves}
     # The density altitude is one too: it moves the air density and, by default, the standard's sigma and L.
-    p = montecarlo.plan(config.load(CONFIGS / "turbulence.toml", {"sweep.axes": {"atmosphere.altitude_ft": [500.0, 15000.0]}}))
+    p = grid.plan(config.load(CONFIGS / "turbulence.toml", {"sweep.axes": {"atmosphere.altitude_ft": [500.0, 15000.0]}}))
     paths_changed = {paths[i] for i in p.axes[0].leaves}
     assert {"aircraft.rho_bar", "wind.sigma", "wind.length_scale"} <= paths_changed
 
 
 def test_turbulence_config_sweeps_every_strategy_over_the_three_intensities():
-    p = montecarlo.plan(config.load(CONFIGS / "turbulence.toml"))
+    p = grid.plan(config.load(CONFIGS / "turbulence.toml"))
     assert p.dims == ("strategy", "intensity", "seed", "heading")
     (axis, _) = p.axes
     assert axis.values == ("light", "moderate", "severe") and len(axis.leaves) == 1
@@ -430,7 +430,7 @@ def test_turbulence_config_sweeps_every_strategy_over_the_three_intensities():
 def test_an_axis_that_changes_the_number_of_modes_is_refused():
     cfg = config.load(SCANEAGLE, {"wind.model": "turbulence", "sweep.axes": {"wind.turbulence.modes": [16, 32]}})
     with pytest.raises(ConfigError, match="changes the shape of a parameter"):
-        montecarlo.plan(cfg)
+        grid.plan(cfg)
 
 
 # ------------------------------------------------------------------ flights

@@ -19,7 +19,7 @@ from uavwind.config.validation import load
 from uavwind.errors import ConfigError
 from uavwind.model.normalization import Scales
 from uavwind.simulation.problem import wind_key
-from uavwind.sweep import grid as montecarlo
+from uavwind.sweep import grid
 
 BASE = CONFIGS / "scaneagle.toml"
 SCALES = Scales(speed_fts=V_N_FTS, weight_lb=44.0)
@@ -259,7 +259,7 @@ def test_bad_gust_length_on_the_command_line_exits_2(tmp_path, capsys):
 def test_sweep_axes_change_a_normalized_leaf_and_name_their_dimension(model, key, values, dim):
     cfg = load({"extends": str(BASE), "wind": {"model": model},
                 "sweep": {"strategies": ["reference"], "headings_deg": [0.0], "seeds": 1, "axes": {key: values}}})
-    plan = montecarlo.plan(cfg)
+    plan = grid.plan(cfg)
     axis = plan.axes[0]
     assert axis.key == key and axis.name == dim and dim in plan.dims
     assert len(axis.leaves) == 1
@@ -275,7 +275,7 @@ def test_shear_layer_config_sweeps_beta_from_0_to_0_1_over_every_strategy():
     np.testing.assert_allclose(values, np.arange(11) * 0.01, rtol=0, atol=1e-15)
     assert cfg["sweep"]["seeds"] == 1
     assert cfg["sweep"]["strategies"] == load(CONFIGS / "paper.toml")["sweep"]["strategies"]
-    plan = montecarlo.plan(cfg)
+    plan = grid.plan(cfg)
     assert plan.dims == ("strategy", "shear", "seed", "heading")
     assert plan.shape == (6, 11, 1, 24)
 

@@ -11,16 +11,25 @@ from typing import Any, Mapping
 
 import jax
 import numpy as np
+from tqdm import tqdm
 
 from uavwind import config as config_mod
 from uavwind import errors, runtime
 from uavwind.model.aircraft import trim_power
-from uavwind.results.simulation import SUMMARY_CSV, TRAJECTORY_NPZ, SimulationResult, finite_or_none
+from uavwind.results import dataset, metrics, plots
+from uavwind.results import store as store_mod
+from uavwind.results.metrics import nearest
+from uavwind.results.simulation import (
+    SUMMARY_CSV,
+    TRAJECTORY_NPZ,
+    SimulationResult,
+    finite_or_none,
+)
 from uavwind.results.variables import CONTROL_NAMES, GUIDANCE_EVENT_NAMES
 from uavwind.runtime import versions
 from uavwind.simulation.flight import run
 from uavwind.simulation.problem import Problem, normalize, wind_key
-from uavwind.sweep import executor
+from uavwind.sweep import backends, cost, executor, grid
 
 # One compiled flight per (components, schedule, record): shared by every caller.
 run_jit = jax.jit(run, static_argnames=("components", "schedule", "record"))
@@ -156,8 +165,6 @@ class _Progress:
         if mode == "auto":
             self.mode = "bar" if sys.stderr.isatty() else "lines"
         if self.mode == "bar":
-            from tqdm import tqdm
-
             # tqdm's own rate and remaining time would count the compile: our ETA is in the postfix.
             self.bar = tqdm(total=total, unit="chunk", desc="sweep", file=sys.stderr,
                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
@@ -197,7 +204,6 @@ class _Progress:
 
     def measured(self) -> tuple[float, float] | None:
         """``(trajectory-steps/s after the first chunk, compile s)``, or ``None`` (``cost.measured``)."""
-        from uavwind.sweep import cost
 
         if self.done < 2:
             return None
@@ -223,12 +229,10 @@ def estimate(config, overrides: Mapping[str, Any] | None = None, *, out=None, re
         ``cost.Estimate``: ``flights``, ``trajectory_steps``, ``chunks``, ``seconds``,
         ``source`` (where the throughput comes from), ``describe()`` (the printed lines).
     """
-    from uavwind.results import store as store_mod
-    from uavwind.sweep import grid as montecarlo
 
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
-    plan = montecarlo.plan(cfg)
+    plan = grid.plan(cfg)
     _check_devices(devices)  # the checks of a real sweep: a dry run never passes what the run refuses
     if resume and out is None:
         raise config_mod.ConfigError("resume=True needs out=DIR, the results directory to finish")
@@ -251,8 +255,6 @@ def _check_devices(devices: int | None, backend: str = "local") -> None:
 
 def _estimate(plan, config, overrides: Mapping, resume_dir, devices, backend: str = "local"):
     """The ``cost.Estimate`` of a plan, with a note where the grid is not the config file's own."""
-    from uavwind.results import store as store_mod
-    from uavwind.sweep import cost
 
     notes = []
     if isinstance(config, (str, Path)):
@@ -298,7 +300,7 @@ def sweep(
         resume: finish the sweep in ``out``: only the chunks its manifest does not list (or
             whose files fail their checksum) are computed; refused if ``out`` holds another
             config.
-        backend: "local" (this process, every core) or "dask" (see ``uavwind.backends``).
+        backend: "local" (this process, every core) or "dask" (see ``uavwind.sweep.backends``).
         scheduler: with ``backend="dask"``, a scheduler address; ``None`` starts a
             ``LocalCluster`` of ``workers`` single-threaded workers (default one per core).
         progress: "auto" (bar on a terminal, lines otherwise), "bar", "lines" or "quiet".
@@ -311,14 +313,10 @@ def sweep(
         ``xarray.Dataset`` with dimensions (strategy, [extra axes], frequency, seed, heading).
         ``attrs["computed_chunks"]`` lists the chunks this call computed.
     """
-    from uavwind.results import dataset, metrics, plots
-    from uavwind.results import store as store_mod
-    from uavwind.sweep import backends
-    from uavwind.sweep import grid as montecarlo
 
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
-    plan = montecarlo.plan(cfg)
+    plan = grid.plan(cfg)
     backend_context = backends.get(backend)
     backend_options = {k: v for k, v in {"scheduler": scheduler, "workers": workers}.items() if v is not None}
     _check_devices(devices, backend)
@@ -372,7 +370,6 @@ def sweep(
             bar.close()
     rate = bar.measured()
     if rate is not None and backend == "local":  # the next estimate on this machine starts from it
-        from uavwind.sweep import cost
 
         cost.record(cost.machine_key(len(executor.devices(devices)), cfg["simulation"]["dtype"]), *rate,
                     chunk_flights=plan.chunk_flights, config=cfg.source, wind=cost.wind_class(plan))
@@ -406,7 +403,6 @@ def sample_point(plan) -> dict:
     first heading, and on every other axis the value nearest the config's own value of that
     key (e.g. the paper's 0.05 rad/ft for the sinusoid's frequency).
     """
-    from uavwind.results.metrics import nearest
 
     strategy = "safeguarded" if "safeguarded" in plan.strategies else plan.strategies[-1]
     point = {"strategy": strategy, "seed": 0}
@@ -418,7 +414,6 @@ def sample_point(plan) -> dict:
 
 
 def _write_sample_trajectory(plan, path: Path, every: int = 10):
-
     point = sample_point(plan)
     overrides = {k: v for k, v in point.items() if k not in ("strategy", "seed")}
     r = simulate(plan.config, {"guidance.strategy": point["strategy"], **overrides}, seed_index=point["seed"], record=True)

@@ -16,9 +16,15 @@ import sys
 import threading
 from pathlib import Path
 
-from uavwind.config.files import parse_assignment
-from uavwind.errors import ConfigError
+from uavwind import api
+from uavwind.config.files import CONFIG_DIR, parse_assignment
+from uavwind.errors import ConfigError, OutputError
+from uavwind.guidance.check import check_hessian
+from uavwind.results import plots
+from uavwind.results.metrics import outside_envelope
+from uavwind.results.plots import sweep_figures
 from uavwind.results.simulation import json_safe
+from uavwind.results.store import MANIFEST
 from uavwind.sweep.backends import ChunkFailed
 
 
@@ -106,17 +112,12 @@ def _sweep_command(args, out, resume: bool) -> str:
 
 
 def _cmd_simulate(args):
-    from uavwind import api
-    from uavwind.results import plots
-
     if args.plot:
         plots.check_figure_path(args.plot)  # a format matplotlib cannot write: refused before the flight
     result = api.simulate(args.config, _overrides(args.set), seed_index=args.seed_index, record=args.plot is not None)
     # The flight first: a figure that cannot be written never costs the computed result.
     print(result.to_json() if args.json else result.summary())
     if args.plot:
-        from uavwind.errors import OutputError
-
         try:
             written = plots.trajectory_figure(result, args.plot)
         except OSError as e:
@@ -128,9 +129,6 @@ def _cmd_simulate(args):
 
 
 def _cmd_check_hessian(args):
-    from uavwind import api
-    from uavwind.guidance.check import check_hessian
-
     if args.samples < 1:
         raise ConfigError(f"--samples {args.samples}: must be an integer >= 1")
     if not (args.tolerance > 0 and math.isfinite(args.tolerance)):
@@ -159,11 +157,6 @@ def _cmd_check_hessian(args):
 
 
 def _cmd_sweep(args):
-    from pathlib import Path
-
-    from uavwind import api
-    from uavwind.results.store import MANIFEST
-
     out = args.out or str(Path("results") / Path(args.config).stem)
     if args.dry_run:
         print(api.estimate(args.config, _overrides(args.set), out=out, resume=args.resume, devices=args.devices).describe())
@@ -183,8 +176,6 @@ def _cmd_sweep(args):
         figures=not args.no_figures), hint)
     n_bad = int((ds["nonfinite_steps"] > 0).sum())
     if not args.quiet:
-        from uavwind.results.metrics import outside_envelope
-
         n_out = int(outside_envelope(ds).sum())
         n_done = len(json.loads(ds.attrs["computed_chunks"]))
         where = f"on {ds.attrs['devices']} devices" if args.backend == "local" else "on Dask"
@@ -202,9 +193,6 @@ def _cmd_sweep(args):
 
 
 def _cmd_plot(args):
-    from uavwind.errors import OutputError
-    from uavwind.results.plots import sweep_figures
-
     try:
         paths = sweep_figures(args.results)
     except FileNotFoundError as e:
@@ -233,8 +221,6 @@ def _cmd_bench(args):
 
 
 def _default_config():
-    from uavwind.config.files import CONFIG_DIR
-
     return CONFIG_DIR / "scaneagle.toml"
 
 

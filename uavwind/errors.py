@@ -1,4 +1,5 @@
-
+"""The exceptions of bad input: each is one message naming what was wrong and what is allowed,
+and exit status 2 on the command line."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-
+"""Sums in a fixed order: what every equation with a short sum uses, so that the association,
+and with it the last bits of a flight, does not depend on the program XLA builds."""
 
 from __future__ import annotations
 

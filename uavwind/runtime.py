@@ -28,7 +28,12 @@ import os
 import threading
 from typing import Mapping
 
+import jax
+import jaxlib
 import numpy as np
+from jax._src import xla_bridge
+
+from uavwind import __version__
 from uavwind.errors import SetupError
 
 DEVICE_COUNT_FLAG = "xla_force_host_platform_device_count"
@@ -73,7 +78,7 @@ class RuntimeSettings:
 def numerics(settings: Mapping) -> dict:
     """The entries of a settings record (``RuntimeSettings.to_dict()``) that can change a
     trajectory's numbers: the XLA flags other than ``LAYOUT_FLAGS`` (sorted), x64 and the
-    platform.  Package versions are compared on their own (``results.versions``).
+    platform.  Package versions are compared on their own (``runtime.versions``).
 
     Args:
         settings: a ``RuntimeSettings.to_dict()``, e.g. read back from a manifest.
@@ -141,7 +146,6 @@ def cache_dir(environ: Mapping[str, str]) -> str:
 def jax_started() -> bool:
     """Whether a JAX backend exists already (so XLA has read its flags), without starting one."""
     # Private: jax 0.10 has no public query that does not itself initialize the backends.
-    from jax._src import xla_bridge
 
     return xla_bridge.backends_are_initialized()
 
@@ -195,8 +199,6 @@ def setup(devices: int | None = None) -> RuntimeSettings:
 
 
 def _first_setup(devices: int | None) -> RuntimeSettings:
-    import jax
-
     env_flags = os.environ.get("XLA_FLAGS", "")
     flags, count = wanted_flags(env_flags, devices, os.cpu_count() or 1)
     why_count = f"setup(devices={devices})" if devices is not None else (
@@ -220,7 +222,6 @@ def _first_setup(devices: int | None) -> RuntimeSettings:
     if cache and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-    from uavwind.runtime import versions
 
     v = versions()
     return RuntimeSettings(xla_flags=flags, host_devices=count, x64=bool(jax.config.jax_enable_x64),
@@ -230,7 +231,6 @@ def _first_setup(devices: int | None) -> RuntimeSettings:
 
 def _unchanged(settings: RuntimeSettings, devices: int | None) -> RuntimeSettings:
     """``settings`` after checking that a later ``setup(devices)`` call agrees with them."""
-    import jax
 
     if devices is not None and devices != settings.host_devices:
         raise SetupError(f"uavwind.setup(devices={devices}): JAX already runs with {settings.host_devices} CPU devices "
@@ -242,9 +242,6 @@ def _unchanged(settings: RuntimeSettings, devices: int | None) -> RuntimeSetting
 
 def versions() -> dict[str, str]:
     """Versions of the packages a result depends on."""
-    import jax
-    import jaxlib
 
-    from uavwind import __version__
 
     return {"uavwind": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__, "numpy": np.__version__}

@@ -1,4 +1,5 @@
-
+"""Config files: TOML read with ``extends`` resolved (tables merge key by key), the bundled
+configs, and ``--set section.key=value`` parsed."""
 
 from __future__ import annotations
 

@@ -1,4 +1,9 @@
+"""The schema: every section and key a config may hold, with what each accepts, its default and
+its documentation (the README's reference table).
 
+``CORE`` holds the sections every config has; each registered component (``COMPONENTS``: wind
+models, sensor models, strategies) adds its own ``[SECTION.NAME]`` table.  No component is
+named here."""
 
 from __future__ import annotations
 

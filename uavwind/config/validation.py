@@ -1,15 +1,9 @@
-"""TOML configuration: parse, inherit, validate.  The only module that reads settings files.
+"""Validation: a resolved nested dict checked against the schema into a ``Config``.
 
-A config is a TOML file of sections and keys (dimensional units, named in the key).  A
-file may start with ``extends = "other.toml"`` (relative to itself) and then states only
-what it changes; tables merge key by key.  ``schema()`` is the single description of every
-section and key: types, allowed values, defaults and the text of the README's reference
-table.  It is ``CORE`` plus what the registered components declare: a wind model its
-``[wind.NAME]`` table, a sensor model its ``[sensors.NAME]`` table, a strategy the
-``[guidance]`` options it reads; no component is named here.
-
-Every problem is reported as one ``ConfigError`` naming the file, the key, the value and
-what is allowed, before any computation.
+Every core section and the tables of the components the config flies are completed with
+their defaults; cross-key rules (the aircraft's, the time grid's, each component's own
+``check``) follow.  Every problem is one ``ConfigError`` naming the file, the key, the value
+and what is allowed, before any computation.
 """
 
 from __future__ import annotations

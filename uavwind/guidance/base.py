@@ -142,9 +142,14 @@ class Strategy:
     reads: ClassVar[tuple] = ()
 
     @property
+    def static(self) -> Mapping[str, tuple[str, Key]]:
+        """This instance's static options (``STATIC``; an instance may add some, e.g. the 3-D one's)."""
+        return self.STATIC
+
+    @property
     def keys(self) -> dict[str, Key]:
         """The ``[guidance.NAME]`` table's keys."""
-        return {**{key: spec for key, (_, spec) in self.STATIC.items()}, **self.OPTIONS}
+        return {**{key: spec for key, (_, spec) in self.static.items()}, **self.OPTIONS}
 
     @property
     def commands_flight_path(self) -> bool:
@@ -155,10 +160,10 @@ class Strategy:
         """This strategy with its ``STATIC`` fields set from its validated table (lists
         become tuples, so the strategy stays hashable)."""
         del scales
-        if not self.STATIC:
+        if not self.static:
             return self
-        static = lambda v: tuple(v) if isinstance(v, list) else v
-        return dataclasses.replace(self, **{field: static(table[key]) for key, (field, _) in self.STATIC.items()})
+        hashable = lambda v: tuple(v) if isinstance(v, list) else v
+        return dataclasses.replace(self, **{field: hashable(table[key]) for key, (field, _) in self.static.items()})
 
     def normalize(self, table: Mapping[str, Any], scales) -> Any:
         """The numeric options as a pytree (through ``scales`` where they have units); none by default."""

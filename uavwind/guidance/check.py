@@ -191,7 +191,7 @@ def check_hessian(problem, samples: int = 1000, seed: int = 0) -> dict:
     """Largest errors of the closed-form T1/T2 against autodiff over random samples.
 
     Args:
-        problem: a ``normalization.Problem`` (aircraft and guidance settings; float64 advised).
+        problem: a ``problem.Problem`` (aircraft and guidance settings; float64 advised).
         samples: number of random samples.
         seed: PRNG seed.
 

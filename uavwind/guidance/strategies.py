@@ -25,7 +25,6 @@ options as fields, set from its own ``[guidance.NAME]`` table (``autodiff``, ``o
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -202,15 +201,8 @@ class Exact(OneStep):
     }
 
     @property
-    def keys(self):
-        keys = super().keys
-        if self.commands_flight_path:
-            keys["grid_gamma"] = GRID_GAMMA
-        return keys
-
-    def configure(self, table, scales):
-        configured = super().configure(table, scales)
-        return dataclasses.replace(configured, grid_gamma=table["grid_gamma"]) if self.commands_flight_path else configured
+    def static(self):
+        return {**self.STATIC, "grid_gamma": ("grid_gamma", GRID_GAMMA)} if self.commands_flight_path else self.STATIC
 
     def check(self, table):
         n = len([a for a in self.axes if a != GAMMA])

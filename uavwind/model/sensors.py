@@ -5,7 +5,7 @@ field at the true position, a sensor model turns the true state and wind sample 
 ``Measurement``, and only the measurement reaches the strategy.  A sensor model is one
 module that defines
 
-* ``keys``: its ``[sensors.NAME]`` config table (``config.Key`` each, with defaults) and
+* ``keys``: its ``[sensors.NAME]`` config table (``settings.Key`` each, with defaults) and
   ``check(table) -> [(key, value, allowed)]`` for rules across them;
 * ``normalize(table, scales) -> params``: the dimensional settings as a normalized pytree;
 * ``measure(key, state, wind, params) -> Measurement``: pure, its randomness from ``key``;
@@ -13,7 +13,7 @@ module that defines
 and registers them once with ``register(SensorModel(...))``.
 
 Keys.  Every flight of seed index i has a sensor key derived from (base seed, i) alone
-(``normalization.sensor_key``), and the update at step k uses ``fold_in(that key, k)``, so
+(``problem.sensor_key``), and the update at step k uses ``fold_in(that key, k)``, so
 every strategy flown at one grid point sees the same sensor errors at the same times
 (common random numbers hold for sensors as for the wind).
 
@@ -52,7 +52,7 @@ class SensorModel:
         name: the ``[sensors] model`` value.
         measure: ``(key, state, wind, params) -> Measurement``.
         normalize: ``(table, scales) -> params`` (a pytree; ``()`` for none).
-        keys: the ``[sensors.NAME]`` table's keys (``config.Key``).
+        keys: the ``[sensors.NAME]`` table's keys (``settings.Key``).
         check: cross-key rules of the table.
     """
 

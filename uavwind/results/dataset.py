@@ -104,7 +104,7 @@ def chunk_dataset(plan, chunk, arrays):
     the template).
 
     Args:
-        arrays: ``montecarlo.run_chunk``'s ``{name: array shaped like the chunk's block}``.
+        arrays: ``executor.run_chunk``'s ``{name: array shaped like the chunk's block}``.
     """
     return xr.Dataset({name: (plan.dims + v.dims, arrays[name]) for name, v in plan.variables.items()})
 

@@ -20,6 +20,7 @@ Every result carries CF ``long_name`` and ``units`` attributes saying which quan
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import xarray as xr
 from scipy import stats
 
@@ -133,7 +134,6 @@ def summary_table(ds: xr.Dataset):
     (measure, reference) block lists its rows in one order: strategy as swept, then the grid
     axes, the last varying fastest.
     """
-    import pandas as pd
 
     order = [d for d in ds["mean_power"].dims if d not in ("seed", "heading")]
     frames = []

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import itertools
+import json
+import textwrap
 from pathlib import Path
 
 import matplotlib
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from uavwind.config.validation import component_names
+from uavwind.errors import ConfigError, OutputError
+from uavwind.results import metrics
+from uavwind.results.metrics import nearest
+from uavwind.results.simulation import TRAJECTORY_NPZ
+from uavwind.results.store import open_sweep, record_outputs
 
 matplotlib.use("Agg")
 
@@ -16,9 +25,7 @@ matplotlib.use("Agg")
 def check_figure_path(path: str | Path) -> None:
     """Raise ``ConfigError`` when matplotlib cannot write the format that ``path``'s suffix
     names (no suffix: matplotlib's default, PNG)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from uavwind.errors import ConfigError
 
     formats = FigureCanvasAgg.get_supported_filetypes()
     suffix = Path(path).suffix.lstrip(".").lower()
@@ -76,7 +83,6 @@ def trajectory_title(cfg: dict, seed_index: int = 0, swept: dict | None = None) 
         seed_index: the wind realization of the base seed ``wind.seed`` (``simulate``'s seed_index).
         swept: further ``{"section.key": value}`` to name (a sweep's grid point off the wind model).
     """
-    import textwrap
 
     models = component_names(cfg, "wind")
     extra = "".join(f", {k} = {_short(v)}" for k, v in (swept or {}).items())
@@ -180,8 +186,6 @@ def _log_scale(values) -> bool:
 
 
 def _config(ds) -> dict:
-    import json
-
     return json.loads(ds.attrs["config"])
 
 
@@ -193,8 +197,6 @@ def _config_value(ds, dim):
 
 
 def _nearest_index(ds, dim) -> int:
-    from uavwind.results.metrics import nearest
-
     return nearest(list(ds[dim].values), _config_value(ds, dim))
 
 
@@ -248,9 +250,7 @@ def _intervals(ax, x, st, name, i, ylim) -> bool:
 
 def benefit_plot(ds):
     """The figure of ``benefit_figure`` (a matplotlib Figure, not saved)."""
-    import itertools
 
-    from uavwind.results import metrics
 
     axes_ = grid_axes(ds)
     x_dim = next((d for d in axes_ if _numeric(ds, d)), None)
@@ -321,7 +321,6 @@ def benefit_figure(ds, path_stem):
 
 def benefit_heading_plot(ds):
     """The figure of ``benefit_heading_figure`` (a matplotlib Figure, not saved)."""
-    from uavwind.results import metrics
 
     where = {d: _nearest_index(ds, d) for d in grid_axes(ds)}
     note = ", ".join(f"{_label(ds, d)} = {ds[d].values[i]:.3g}" if _numeric(ds, d) else f"{d} = {ds[d].values[i]}"
@@ -374,11 +373,7 @@ def sweep_figures(directory):
     """Every figure of a results directory, from disk only: benefit vs frequency, benefit vs
     heading, and the sample trajectory.  Returns the written paths, which the directory's
     manifest lists (``store.record_outputs``: ``--overwrite`` may replace them)."""
-    import json
 
-    from uavwind.errors import OutputError
-    from uavwind.results.simulation import TRAJECTORY_NPZ
-    from uavwind.results.store import open_sweep, record_outputs
 
     directory = Path(directory)
     ds = open_sweep(directory)

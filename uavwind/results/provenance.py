@@ -1,4 +1,5 @@
-
+"""What a result is tied to: the hash of its resolved config and of the package's sources, and
+the comparison of two configs key by key (for the refusal of a resume against another one)."""
 
 from __future__ import annotations
 

@@ -11,6 +11,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from uavwind.config.validation import component_names
+
 
 @dataclass(frozen=True)
 class SimulationResult:
@@ -180,6 +182,5 @@ TRAJECTORY_NPZ = "trajectory.npz"
 
 def wind_name(cfg) -> str:
     """The ``[wind] model`` of a config in words: a name, or the names of a sum joined by " + "."""
-    from uavwind.config.validation import component_names
 
     return " + ".join(component_names(cfg, "wind"))

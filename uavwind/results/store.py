@@ -40,14 +40,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import xarray as xr
+import zarr
 
 from uavwind import runtime
+from uavwind.errors import OutputError
 from uavwind.results.dataset import chunk_region, sweep_template
+from uavwind.results.provenance import code_hash, config_differences, config_hash
 from uavwind.results.simulation import SUMMARY_CSV, SWEEP_STORE, TRAJECTORY_NPZ
 from uavwind.results.variables import VARIABLES
 from uavwind.runtime import versions
-from uavwind.errors import OutputError
-from uavwind.results.provenance import code_hash, config_differences, config_hash
 
 MANIFEST = "manifest.json"
 FORMAT = 1
@@ -187,7 +189,7 @@ class Store:
 
     Attributes:
         path: the results directory.
-        plan: the ``montecarlo.Plan`` it holds.
+        plan: the ``grid.Plan`` it holds.
         done: indices of the chunks listed in the manifest (verified).
         recomputed: indices of chunks that were listed but failed verification.
     """
@@ -236,13 +238,10 @@ class Store:
         self.done.add(chunk.index)
 
     def set_attrs(self, attrs: dict) -> None:
-        import zarr
-
         zarr.open_group(str(self.zarr_path), mode="a").attrs.update(attrs)
 
     def load_done(self, template) -> None:
         """Copy the finished chunks' values from disk into ``template`` (in place)."""
-        import xarray as xr
 
         if not self.done:
             return
@@ -464,7 +463,6 @@ def open_sweep(directory):
     Chunks that the manifest does not list as finished (an interrupted sweep) read as
     missing values; ``attrs["complete"]`` says whether every chunk is there.
     """
-    import xarray as xr
 
     path = Path(directory) / SWEEP_STORE
     if not path.exists():

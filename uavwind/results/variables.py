@@ -3,7 +3,7 @@
 Each row of ``VARIABLES`` says how one variable is taken from a batch of flights'
 ``flight.Summary`` and what it is in the dataset: its dimensions after the grid's, dtype,
 fill value (a trajectory not computed), and the CF attributes ``units`` and ``long_name``
-("1" for dimensionless numbers, fractions and counts).  ``montecarlo.run_chunk`` computes
+("1" for dimensionless numbers, fractions and counts).  ``executor.run_chunk`` computes
 the rows, ``dataset`` lays them out and ``store`` masks them; adding a variable is adding
 a row.  ``LABELS`` and ``key_metadata`` give the coordinates' attributes.
 """
@@ -32,7 +32,7 @@ class Variable:
         long_name: what the values are (a plot label).
         take: ``take(summary, problem) -> np.ndarray``: the values of a batch of flights,
             trajectories first (``summary``: a ``flight.Summary`` of numpy arrays,
-            normalized; ``problem``: the ``normalization.Problem``, for ``scales`` (the only
+            normalized; ``problem``: the ``problem.Problem``, for ``scales`` (the only
             unit conversions) and ``schedule``).
         dims: dimensions after the grid's (``control``, ``event``).
         dtype: dtype in the dataset.

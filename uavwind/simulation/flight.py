@@ -197,7 +197,7 @@ def _loop(model: Model, components: Components) -> Loop:
 
 def strategy_options(model: Model, strategy: Strategy):
     """The normalized options of ``strategy`` (``()`` where it has none)."""
-    return model.strategies[strategy.name] if strategy.name in (model.strategies or {}) else ()
+    return (model.strategies or {}).get(strategy.name, ())
 
 
 def _context(model: Model, strategy: Strategy, components: Components | None = None, state: "SimState | None" = None,
@@ -306,7 +306,7 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
 
     Args:
         model: normalized parameters; ``model.wind`` is the wind model's *spec*.
-        key: PRNG key of the flight's seed index (``normalization.wind_key``): the wind
+        key: PRNG key of the flight's seed index (``problem.wind_key``): the wind
             realization is drawn from it, the sensor errors from ``fold_in(key, SENSOR_STREAM)``.
         components: the wind model, the strategy and the sensor model.
         schedule: the time grid.

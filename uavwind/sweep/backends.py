@@ -16,8 +16,13 @@ import functools
 import json
 import os
 
+from uavwind import config as config_mod
 from uavwind.errors import ConfigError
 from uavwind.registry import Registry
+from uavwind.results.provenance import code_hash, config_hash, differing_keys
+from uavwind.runtime import setup, versions
+from uavwind.sweep.executor import run_chunk
+from uavwind.sweep.grid import plan
 
 
 class ChunkFailed(RuntimeError):
@@ -28,7 +33,6 @@ class ChunkFailed(RuntimeError):
 @contextlib.contextmanager
 def local(*, devices: int | None = None):
     """Run the chunks one after another in this process, each split over the CPU devices."""
-    from uavwind.sweep.executor import run_chunk
 
     def run(plan, chunks):
         for chunk in chunks:
@@ -39,9 +43,6 @@ def local(*, devices: int | None = None):
 
 @functools.lru_cache(maxsize=4)
 def _plan(config_json: str):
-    from uavwind import config as config_mod
-    from uavwind.sweep.grid import plan
-
     return plan(config_mod.load(json.loads(config_json)))
 
 
@@ -49,8 +50,6 @@ def worker_identity() -> dict:
     """What must agree between the client and every worker for bit-identical numbers: the
     simulation code, the package versions and the runtime settings that can change numbers
     (``runtime.numerics``; device and thread counts do not count)."""
-    from uavwind.results.provenance import code_hash
-    from uavwind.runtime import setup, versions
 
     return {"code_hash": code_hash(), "versions": versions(), "runtime": setup().numerics()}
 
@@ -58,7 +57,6 @@ def worker_identity() -> dict:
 def identity_changes(worker: dict, mine: dict) -> list[str]:
     """What differs between a worker's ``worker_identity()`` and this process's, one phrase
     each: "runtime.x64: worker False, here True"."""
-    from uavwind.results.provenance import differing_keys
 
     def at(d, dotted):
         for k in dotted.split("."):
@@ -79,8 +77,6 @@ def compute_chunk(config_json: str, index: int, devices: int | None = None) -> t
     Returns:
         ``({variable: array shaped like the chunk's block}, worker_identity())``.
     """
-    from uavwind.runtime import setup
-    from uavwind.sweep.executor import run_chunk
 
     setup()  # the worker's own settings: its XLA_FLAGS (WORKER_ENV: one device, one thread)
     p = _plan(config_json)
@@ -159,8 +155,6 @@ def dask(*, devices: int | None = None, scheduler: str | None = None, workers: i
 
 
 def _run_on(client, distributed, plan, chunks, devices=None):
-    from uavwind.results.provenance import config_hash
-
     config = plan.config.to_dict()
     config_json, tag = json.dumps(config), config_hash(config)[:12]
     mine = worker_identity()

@@ -1,6 +1,6 @@
 """What a sweep costs, told before it runs: the work and an estimated wall time.
 
-The work of a ``montecarlo.Plan`` is exact: flights (trajectories), trajectory-steps and
+The work of a ``grid.Plan`` is exact: flights (trajectories), trajectory-steps and
 chunks.  The wall time is an estimate, ``compile_s + trajectory-steps / rate``, and says
 where its throughput comes from, best first:
 
@@ -13,7 +13,7 @@ where its throughput comes from, best first:
    (``COMPARABLE_CHUNKS``);
 3. else a rough default: ``DEFAULT_RATE_PER_DEVICE`` per device and ``DEFAULT_COMPILE_S``.
 
-Nothing here compiles or simulates: an estimate costs one ``montecarlo.plan``.
+Nothing here compiles or simulates: an estimate costs one ``grid.plan``.
 """
 
 from __future__ import annotations
@@ -24,6 +24,9 @@ import os
 import socket
 from dataclasses import dataclass
 from pathlib import Path
+
+import jax
+import numpy as np
 
 from uavwind import runtime
 from uavwind.config.validation import component_names
@@ -163,8 +166,6 @@ def wind_class(plan) -> str:
     its parameters (a turbulence query's cost grows with its modes, and a turbulence flight
     costs many times one in the sinusoid, benchmarks/README.md: one is no estimate of
     another)."""
-    import jax
-    import numpy as np
 
     size = sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(plan.problem.model.wind))
     return f"{plan.problem.wind_model.name} wind, {size} parameters"
@@ -229,7 +230,7 @@ def estimate(plan, *, devices: int, done=(), manifest: dict | None = None, notes
     """The ``Estimate`` of a plan.
 
     Args:
-        plan: a ``montecarlo.Plan``.
+        plan: a ``grid.Plan``.
         devices: CPU devices the chunks are split over.
         done: indices of the chunks already finished (a resumed directory's).
         manifest: a resumed directory's manifest (its ``wall_time_s`` and chunks measure it).

@@ -1,4 +1,8 @@
+"""The compiled sweep: a chunk's trajectories flown by one vmapped, single-device program on
+every CPU device in parallel, and their summaries taken into the output variables.
 
+The numbers of a trajectory do not depend on the chunking or the device count (tested bit
+for bit)."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ grid axis is a config key (the ``[sweep] axes`` in their order, e.g. the sinusoi
 the config is normalized once per axis value and the parameter leaves that value changes
 are stacked, so a trajectory's parameters are the base pytree with its axes' leaves
 substituted.  No axis is special: any key that only changes parameter values can be one.
-Seeds index wind realizations (``normalization.wind_key``: the key depends on the base seed
+Seeds index wind realizations (``problem.wind_key``: the key depends on the base seed
 and the seed index alone) and every strategy of a grid point flies the same realization
 and sees the same sensor errors (common random numbers), so benefits are paired.
 

@@ -2,7 +2,7 @@
 
 A wind model is one module that defines
 
-* its settings: ``keys``, the ``[wind.NAME]`` config table (``config.Key`` each, with
+* its settings: ``keys``, the ``[wind.NAME]`` config table (``settings.Key`` each, with
   defaults), and ``check(table) -> [(key, value, allowed)]`` for rules across its keys;
 * ``normalize(table, scales) -> spec``: the dimensional table to a pytree of normalized
   settings (through ``normalization.Scales``, the only place units are converted); a
@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from uavwind.registry import Registry, no_rules
+from uavwind.trig import POLY_SINCOS_MAX
 
 
 def deterministic(spec, key=None):
@@ -78,7 +79,7 @@ class WindModel:
         realize: ``(spec, key) -> params``.
         sample: ``(params, position, time) -> WindSample``.
         normalize: ``(table, scales) -> spec``.
-        keys: the ``[wind.NAME]`` table's keys (``config.Key``), in README order.
+        keys: the ``[wind.NAME]`` table's keys (``settings.Key``), in README order.
         check: cross-key rules of the table.
         reads: dotted keys of other sections that ``normalize`` and ``check`` read.
         notes: ``(spec, scales) -> [line]``: what a user should know of a normalized spec
@@ -107,7 +108,6 @@ def phase_limit(table, wind_fts: float = 0.0) -> tuple[float, float]:
     wind, for the whole flight), and the largest phase ``trig.sincos`` reduces accurately
     less one turn.  A model whose phases are k s + ..., |s| <= reach_ft, refuses k reach_ft
     above ``room`` (beyond, the sines are NaN)."""
-    from uavwind.trig import POLY_SINCOS_MAX
 
     reach_ft = (2.0 * table["aircraft.v_max_fts"] + abs(wind_fts)) * table["simulation.duration_s"]
     return reach_ft, POLY_SINCOS_MAX - 2.0 * math.pi
