@@ -38,12 +38,19 @@ RUNS = (("vertical_gust", "vertical_gust.toml", None), ("turbulence_3d", "turbul
 MEASURES = (("energy_corrected_power", "energy-corrected"), ("mean_power", "paper's measure"))
 
 
+def objectives(cfg, ds) -> str:
+    """The one-step strategies' ``objective`` (each strategy's own table): one value, or each."""
+    each = {str(s): cfg[f"guidance.{s}"]["objective"] for s in ds["strategy"].values
+            if "objective" in cfg.get(f"guidance.{s}", {})}
+    return repr(next(iter(each.values()))) if len(set(each.values())) == 1 else ", ".join(f"{k} {v!r}" for k, v in each.items())
+
+
 def header(ds, what: str) -> str:
     cfg = ds.uavwind.config  # the sweep's own resolved config
     return (f"Grid {ds.sizes['strategy']} strategies x {what} x {ds.sizes['seed']} seeds x {ds.sizes['heading']} headings, "
             f"{cfg['simulation']['duration_s']:g} s flights at {1 / cfg['simulation']['dt_s']:g} Hz; 3-D strategies with "
             f"|dgamma| <= {cfg['guidance']['dgamma_max_deg']:g} deg, altitude band {cfg['guidance']['altitude_band_ft']} ft, "
-            f"objective {cfg['guidance']['objective']!r}; wall time {ds.attrs['wall_time_s']:.0f} s on "
+            f"objective {objectives(cfg, ds)}; wall time {ds.attrs['wall_time_s']:.0f} s on "
             f"{ds.attrs.get('devices', '?')} CPU devices (shared); code hash {code_hash_of(ds)[:12]}.")
 
 

@@ -1,7 +1,7 @@
 """Shared fixtures and helpers of the uavwind test suite.
 
 ``uavwind.setup()`` runs here, before any test (it enables float64).  Compiles are the expensive
-part of this suite: ``uavwind.api.run_jit`` is one jitted function keyed by (wind model,
+part of this suite: ``uavwind.flight.run_compiled`` is one jitted function keyed by (wind model,
 strategy, schedule, record), so every flight here uses one of a few schedules (40, 100, 200
 and 1200 s at update_s = 4, dt_s = 0.02) and each distinct simulation is computed once per
 session through ``simulate_cached``.
@@ -23,6 +23,7 @@ import pytest
 
 import uavwind
 from uavwind import api
+from uavwind.simulation import flight
 from uavwind.guidance.base import GuidanceEvents, Stateless, Strategy
 from uavwind.model.aircraft import Aircraft
 from uavwind.model.tracking import Command
@@ -80,7 +81,7 @@ _RUN_CACHE: dict = {}
 
 
 def run_cached(strategy, config: str, overrides: dict | None = None, record: bool = False):
-    """Fly ``config`` with a custom strategy callable through the shared ``api.run_jit``.
+    """Fly ``config`` with a custom strategy callable through the shared ``flight.run_compiled``.
 
     Returns ``(problem, summary)`` or ``(problem, summary, records)`` (normalized, raw).
     """
@@ -88,7 +89,7 @@ def run_cached(strategy, config: str, overrides: dict | None = None, record: boo
     if key not in _RUN_CACHE:
         prob = api.problem(str(CONFIGS / config), dict(overrides or {}))
         components = prob.components._replace(strategy=strategy if isinstance(strategy, Strategy) else Stateless(strategy))
-        out = api.run_jit(prob.model, jax.random.key(0), components, prob.schedule, record)
+        out = flight.run_compiled(prob.model, jax.random.key(0), components, prob.schedule, record)
         out = jax.device_get(out)
         _RUN_CACHE[key] = (prob,) + (tuple(out) if record else (out,))
     return _RUN_CACHE[key]
@@ -177,7 +178,7 @@ def random_linear_wind(rng: np.random.Generator, dtype=jnp.float64, scale=0.1):
 
 
 # ---------------------------------------------------------------- custom strategies
-# Stateless strategies (``fn(measurement, context)``) flown through ``api.run_jit``; module-level
+# Stateless strategies (``fn(measurement, context)``) flown through ``flight.run_compiled``; module-level
 # objects so that the compiled flight is shared by every test that uses them.
 
 HEADING_STEP = math.radians(10.0)

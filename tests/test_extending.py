@@ -27,9 +27,10 @@ import pytest
 from conftest import CONFIGS, REPO
 
 import uavwind
-from uavwind import api, config, guidance, settings, wind
+from uavwind import config, guidance, settings, wind
 from uavwind.guidance import GuidanceEvents, Strategy
 from uavwind.model import sensors
+from uavwind.simulation import flight
 from uavwind.simulation.problem import wind_key
 
 BASE = {"extends": str(CONFIGS / "scaneagle.toml"), "simulation": {"duration_s": 100.0}}
@@ -98,9 +99,9 @@ def _upwind_heading_deg(components, seed_index, dtype=jnp.float64):
 
 
 def _flight(cfg, seed_index=0):
-    """(problem, raw Summary) of one flight through the shared compiled ``api.run_jit``."""
+    """(problem, raw Summary) of one flight through the shared compiled ``flight.run_compiled``."""
     prob = uavwind.problem(cfg)
-    return prob, jax.device_get(api.run_jit(prob.model, wind_key(prob.base_seed, seed_index), prob.components, prob.schedule, False))
+    return prob, jax.device_get(flight.run_compiled(prob.model, wind_key(prob.base_seed, seed_index), prob.components, prob.schedule, False))
 
 
 def _angle_error_deg(a, b):

@@ -24,6 +24,7 @@ from conftest import (
 
 from uavwind import api
 from uavwind.model.aircraft import trim_power
+from uavwind.results import simulation as simulation_result
 from uavwind.simulation import flight
 from uavwind.wind import LinearWind
 
@@ -334,7 +335,7 @@ def test_nonfinite_flight_reports_no_mean_power():
 
 def test_nonfinite_flight_is_counted_and_has_no_mean():
     prob = api.problem(str(_cfg("shear.toml")), ABSURD_RATE)
-    s = api.run_jit(prob.model, jax.random.key(0), prob.components, prob.schedule, False)
+    s = flight.run_compiled(prob.model, jax.random.key(0), prob.components, prob.schedule, False)
     assert 0 < int(s.health.nonfinite_steps) < prob.schedule.steps  # finite at first, then not
     assert np.isnan(float(s.mean_power)) and np.isnan(float(s.energy_corrected_power))
 
@@ -344,11 +345,11 @@ def test_nan_wind_gives_nan_mean_power():
     prob = api.problem(str(_cfg("shear.toml")), SHORT)
     nan_wind = LinearWind(jnp.asarray([jnp.nan, 0.0, 0.0]), prob.model.wind.gradient, prob.model.wind.rate)
     model = prob.model._replace(wind=nan_wind)
-    s = api.run_jit(model, jax.random.key(0), prob.components, prob.schedule, False)
+    s = flight.run_compiled(model, jax.random.key(0), prob.components, prob.schedule, False)
     # the initial state is finite; every step after the first starts non-finite
     assert int(s.health.nonfinite_steps) == prob.schedule.steps - 1
     assert np.isnan(float(s.mean_power))
-    res = api._result(prob, s, None)
+    res = simulation_result.flight_result(prob, s, None)
     assert res.mean_power is None and not res.valid
 
 

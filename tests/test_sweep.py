@@ -8,12 +8,14 @@ swept once per module; every assertion compares it with independent computations
 from __future__ import annotations
 
 import json
+import re
 import math
 
 import numpy as np
 import pytest
 import xarray as xr
 from conftest import CONFIGS
+from helpers import assert_identical
 
 from uavwind import api, config, open_sweep
 from uavwind.cli import main
@@ -21,7 +23,7 @@ from uavwind.results import metrics
 from uavwind.results.simulation import SUMMARY_CSV
 from uavwind.results.variables import VARIABLES
 from uavwind.sweep import executor
-from uavwind.sweep import grid
+from uavwind.sweep import grid, runner
 
 QUICK = CONFIGS / "quick.toml"
 SMALL = {
@@ -108,6 +110,39 @@ def test_unknown_progress_mode_is_refused_before_anything_is_written(tmp_path):
     with pytest.raises(config.ConfigError, match="progress='silent': must be one of 'auto', 'bar', 'lines', 'quiet'"):
         api.sweep(QUICK, SMALL, out=out, progress="silent")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("options, allowed", [
+    ({"workers": 0, "backend": "dask"}, "an integer >= 1"),
+    ({"workers": 2}, "given only with backend dask"),
+    ({"backend": "slurm"}, "one of 'dask', 'local'"),
+])
+def test_run_options_are_refused_as_the_caller_spelled_them(tmp_path, capsys, options, allowed):
+    """One check of the run options; the message names the option as Python spells it from
+    the API (``workers=0``) and as the command line does from it (``--workers 0``)."""
+    out = tmp_path / "out"
+    name, value = next((k, v) for k, v in options.items() if k != "backend" or len(options) == 1)
+    with pytest.raises(config.ConfigError, match=re.escape(f"{name}={value!r}: must be {allowed}")):
+        api.sweep(QUICK, SMALL, out=out, progress="quiet", **options)
+    if name == "backend":
+        return  # the command line offers its choices itself (argparse)
+    flags = sum(([f"--{k}", str(v)] for k, v in options.items()), [])
+    assert main(["sweep", str(QUICK), "--out", str(out), "--quiet"] + flags) == 2
+    err = capsys.readouterr().err
+    assert f"--{name} {value}: must be {allowed}" in err and f"{name}=" not in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_a_sweep_without_figures_flies_no_sample_trajectory(small_sweep, tmp_path, monkeypatch):
+    """With figures off, the sample flight they show is neither flown nor written."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("the sample trajectory was flown with figures off")
+
+    monkeypatch.setattr(runner, "fly", refuse)
+    out = tmp_path / "plain"
+    ds = api.sweep(QUICK, SMALL, out=out, progress="quiet", figures=False)
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "results.zarr", "summary.csv"]
+    assert_identical(ds, small_sweep[0])
 
 
 def test_strategies_share_the_wind_realization(small_sweep):
@@ -423,7 +458,7 @@ def test_estimate_uses_only_comparable_measurements_and_a_resumed_directory_firs
 
 def test_progress_shows_the_compile_and_takes_the_eta_from_the_chunks_after_it(capsys):
     now = [100.0]
-    bar = api._Progress(10, "lines", clock=lambda: now[0])
+    bar = runner.Progress(10, "lines", clock=lambda: now[0])
     assert "compiling" in capsys.readouterr().err
     now[0] = 160.0  # first chunk: 58 s compile + 2 s of flights
     bar.update("a", steps=1000)
@@ -434,13 +469,13 @@ def test_progress_shows_the_compile_and_takes_the_eta_from_the_chunks_after_it(c
     # (164 - 160) s / 2 chunks x 7 left, not 64 s / 3 x 7 = 149 s
     assert capsys.readouterr().err.strip().endswith("ETA 14.0 s")
     assert bar.measured() == pytest.approx((500.0, 58.0))  # 2000 steps in 4 s; 60 s - 1000 / 500
-    with_estimate = api._Progress(10, "quiet", chunk_s=3.0, clock=lambda: now[0])
+    with_estimate = runner.Progress(10, "quiet", chunk_s=3.0, clock=lambda: now[0])
     now[0] = 200.0
     with_estimate.update("a")
     assert with_estimate.eta() == pytest.approx(27.0)  # the estimate's 3 s per chunk x 9 left
     # A rough estimate (a default rate: 2 s per chunk where turbulence takes 600) is not used:
     # the first chunk less the estimated compile is.
-    rough = api._Progress(4, "quiet", chunk_s=2.0, clock=lambda: now[0], rough=True, compile_s=60.0)
+    rough = runner.Progress(4, "quiet", chunk_s=2.0, clock=lambda: now[0], rough=True, compile_s=60.0)
     now[0] = 860.0  # 660 s: 60 s compile + 600 s of flights
     rough.update("a")
     assert rough.eta() == pytest.approx(600.0 * 3)

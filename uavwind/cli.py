@@ -18,7 +18,7 @@ from pathlib import Path
 
 from uavwind import api
 from uavwind.config.files import CONFIG_DIR, parse_assignment
-from uavwind.errors import ConfigError, OutputError
+from uavwind.errors import ConfigError, OptionError, OutputError
 from uavwind.guidance.check import check_hessian
 from uavwind.results import plots
 from uavwind.results.metrics import outside_envelope
@@ -281,6 +281,9 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
+    except OptionError as e:  # spelled as typed here: --workers 0, not workers=0
+        print(f"uavwind: error: {e.flag_message()}", file=sys.stderr)
+        return 2
     except ConfigError as e:
         kind = "config error" if type(e) is ConfigError else "error"
         print(f"uavwind: {kind}: {e}", file=sys.stderr)

@@ -369,14 +369,18 @@ def _save(fig, path_stem):
     return paths
 
 
-def sweep_figures(directory):
-    """Every figure of a results directory, from disk only: benefit vs frequency, benefit vs
-    heading, and the sample trajectory.  Returns the written paths, which the directory's
-    manifest lists (``store.record_outputs``: ``--overwrite`` may replace them)."""
+def sweep_figures(directory, ds=None):
+    """Every figure of a results directory: benefit vs frequency, benefit vs heading, and the
+    sample trajectory.  Returns the written paths, which the directory's manifest lists
+    (``store.record_outputs``: ``--overwrite`` may replace them).
 
-
+    Args:
+        directory: the results directory.
+        ds: its dataset, where the caller holds it (the sweep that just wrote it); read
+            from disk (``open_sweep``) otherwise.
+    """
     directory = Path(directory)
-    ds = open_sweep(directory)
+    ds = open_sweep(directory) if ds is None else ds
     if ds.attrs.get("finished_chunks") == 0:
         raise OutputError(f"{directory}: no chunk of this sweep is finished, so there is nothing to plot; "
                           "finish it with `uavwind sweep CONFIG --out DIR --resume`")

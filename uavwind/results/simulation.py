@@ -11,7 +11,14 @@ from typing import Any, Mapping
 
 import numpy as np
 
+import jax
+
 from uavwind.config.validation import component_names
+from uavwind.model.aircraft import trim_power
+from uavwind.results.variables import CONTROL_NAMES, GUIDANCE_EVENT_NAMES
+from uavwind.runtime import versions
+from uavwind.simulation.flight import run_compiled
+from uavwind.simulation.problem import wind_key
 
 
 @dataclass(frozen=True)
@@ -184,3 +191,79 @@ def wind_name(cfg) -> str:
     """The ``[wind] model`` of a config in words: a name, or the names of a sum joined by " + "."""
 
     return " + ".join(component_names(cfg, "wind"))
+
+
+def flight_result(prob, summary, records=None) -> SimulationResult:
+    """The ``SimulationResult`` of one flight's ``flight.Summary`` (and ``Record`` when recorded)
+    of ``prob`` (a ``problem.Problem``), in the units a reader wants."""
+    sc = prob.scales
+    steps = prob.schedule.steps
+    h = jax.device_get(summary.health)
+    mean = finite_or_none(summary.mean_power)
+    f = jax.device_get(summary.final)
+    final_state = {
+        "x_ft": float(sc.to_feet(f.position[0])),
+        "y_ft": float(sc.to_feet(f.position[1])),
+        "h_ft": float(sc.to_feet(f.position[2])),
+        "airspeed_fts": float(sc.to_fts(f.airspeed)),
+        "heading_deg": float(sc.to_degrees(f.heading)),
+        "flight_path_deg": float(sc.to_degrees(f.flight_path)),
+    }
+    health = {
+        "nonfinite_steps": int(h.nonfinite_steps),
+        "steps": steps,
+        "below_vmin_fraction": float(h.below_vmin_steps) / steps,
+        # The envelope (flight.Envelope): time outside it, and whether there was any.
+        "above_vmax_fraction": float(h.above_vmax_steps) / steps,
+        "altitude_band_fraction": float(h.altitude_band_steps) / steps,
+        "load_factor_fraction": float(h.load_factor_steps) / steps,
+        "outside_envelope": bool(h.outside_envelope),
+        "bound_fraction": {n: float(c) / steps for n, c in zip(CONTROL_NAMES, h.bound_steps)},
+        "rate_fraction": {n: float(c) / steps for n, c in zip(CONTROL_NAMES, h.rate_steps)},
+        "guidance_updates": prob.schedule.updates,
+        "guidance_events": {n: int(c) for n, c in zip(GUIDANCE_EVENT_NAMES, h.guidance)},
+    }
+    work = {k: float(v) for k, v in summary.work._asdict().items()}
+    trajectory = None
+    if records is not None:
+        r = jax.device_get(records)
+        trajectory = {
+            "time_s": np.asarray(sc.to_seconds(r.time)),
+            "x_ft": np.asarray(sc.to_feet(r.flight.position[:, 0])),
+            "y_ft": np.asarray(sc.to_feet(r.flight.position[:, 1])),
+            "h_ft": np.asarray(sc.to_feet(r.flight.position[:, 2])),
+            "airspeed_fts": np.asarray(sc.to_fts(r.flight.airspeed)),
+            "heading_deg": sc.to_degrees(np.asarray(r.flight.heading)),
+            "flight_path_deg": sc.to_degrees(np.asarray(r.flight.flight_path)),
+            "power": np.asarray(r.controls.power),
+            "power_hp": np.asarray(sc.to_hp(r.controls.power)),
+            "lift_coefficient": np.asarray(r.controls.lift_coefficient),
+            "bank_deg": sc.to_degrees(np.asarray(r.controls.bank)),
+            "airspeed_command_fts": np.asarray(sc.to_fts(r.command.airspeed)),
+            "heading_command_deg": sc.to_degrees(np.asarray(r.command.heading)),
+            "flight_path_command_deg": sc.to_degrees(np.asarray(r.command.flight_path)),
+            "wind_x_fts": np.asarray(sc.to_fts(r.wind[:, 0])),
+            "wind_y_fts": np.asarray(sc.to_fts(r.wind[:, 1])),
+            "wind_h_fts": np.asarray(sc.to_fts(r.wind[:, 2])),
+        }
+    return SimulationResult(
+        mean_power=mean,
+        mean_power_hp=None if mean is None else float(sc.to_hp(mean)),
+        energy_corrected_power=finite_or_none(summary.energy_corrected_power),
+        energy_rate_fts=None if finite_or_none(summary.energy_rate) is None else float(sc.to_fts(summary.energy_rate)),
+        trim_power=float(trim_power(prob.model.aircraft)),
+        final_state=final_state,
+        health=health,
+        work=work,
+        config=prob.config.to_dict(),
+        versions=versions(),
+        trajectory=trajectory,
+    )
+
+
+def fly(prob, seed_index: int = 0, record: bool = False) -> SimulationResult:
+    """Fly wind realization ``seed_index`` of ``prob`` (a ``problem.Problem``) through the shared
+    compiled flight (``flight.run_compiled``)."""
+    out = run_compiled(prob.model, wind_key(prob.base_seed, int(seed_index)), prob.components, prob.schedule, record)
+    summary, records = out if record else (out, None)
+    return flight_result(prob, summary, records)

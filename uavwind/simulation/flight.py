@@ -344,3 +344,7 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
         flat = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:]), records)
         return summary, flat
     return summary
+
+
+# One compiled flight per (components, schedule, record), shared by every caller.
+run_compiled = jax.jit(run, static_argnames=("components", "schedule", "record"))

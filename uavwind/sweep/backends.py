@@ -17,7 +17,7 @@ import json
 import os
 
 from uavwind import config as config_mod
-from uavwind.errors import ConfigError
+from uavwind.errors import ConfigError, OptionError
 from uavwind.registry import Registry
 from uavwind.results.provenance import code_hash, config_hash, differing_keys
 from uavwind.runtime import setup, versions
@@ -189,7 +189,6 @@ BACKENDS.register("dask", dask)
 
 def get(name: str):
     """The backend context manager called ``name``."""
-    try:
-        return BACKENDS.get(name)
-    except KeyError as e:
-        raise ConfigError(f"--backend {name!r}: {e.args[0]}") from None
+    if name not in BACKENDS:
+        raise OptionError("backend", name, "one of " + ", ".join(map(repr, BACKENDS.names())))
+    return BACKENDS.get(name)

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavwind.errors import ConfigError
+from uavwind.errors import OptionError
 from uavwind.results.variables import output_names
 from uavwind.simulation.flight import run
 from uavwind.simulation.problem import wind_key
@@ -84,8 +84,8 @@ def devices(limit: int | None = None) -> list:
     """The CPU devices a sweep shards over: all of them (one per core), or the first ``limit``."""
     devs = jax.devices()
     if limit is not None:
-        if limit < 1:
-            raise ConfigError(f"--devices {limit}: must be an integer >= 1")
+        if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+            raise OptionError("devices", limit, "an integer >= 1")
         devs = devs[:limit]
     return devs
 
