@@ -19,7 +19,7 @@ from pathlib import Path
 from uavwind import api
 from uavwind.config.files import CONFIG_DIR, parse_assignment
 from uavwind.errors import ConfigError, OptionError, OutputError
-from uavwind.guidance.check import check_hessian
+from uavwind.guidance import check
 from uavwind.results import plots
 from uavwind.results.metrics import outside_envelope
 from uavwind.results.plots import sweep_figures
@@ -134,7 +134,7 @@ def _cmd_check_hessian(args):
     if not (args.tolerance > 0 and math.isfinite(args.tolerance)):
         raise ConfigError(f"--tolerance {args.tolerance:g}: must be a number > 0")
     prob = api.problem(args.config, {"simulation.dtype": "float64"})
-    report = check_hessian(prob, args.samples, args.seed)
+    report = check.check_hessian(prob, args.samples, args.seed)
     report["tolerance"] = args.tolerance
     # A non-finite error fails (max() would pass a NaN that comes second).
     errors = (report["max_rel_error_t1"], report["max_rel_error_t2"], report["max_rel_error_t1_3d"], report["max_rel_error_t2_3d"])

@@ -16,10 +16,12 @@ from typing import Any, Callable
 import numpy as np
 
 from uavwind.config.schema import key_spec
+from uavwind.guidance.base import GuidanceEvents
+from uavwind.model.dynamics import Controls
 
 CONTROL_DIM, EVENT_DIM = "control", "event"
-CONTROL_NAMES = ("power", "lift_coefficient", "bank")  # flight.Health's (P, C_L, mu) counters
-GUIDANCE_EVENT_NAMES = ("not_positive_definite", "clipped", "fallback", "singular_projection")
+CONTROL_NAMES = Controls._fields  # flight.Health's (P, C_L, mu) counters, in the controls' order
+GUIDANCE_EVENT_NAMES = GuidanceEvents._fields  # flight.Health.guidance, one counter per event
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from uavwind.guidance.base import GuidanceContext, GuidanceParams, Strategy
+from uavwind.guidance.base import GuidanceContext, GuidanceEvents, GuidanceParams, Strategy
 from uavwind.model.aircraft import Aircraft, load_factor, reference_flight_path, v_min, v_ref
 from uavwind.model.closed_loop import Loop, Work, advance, vector_field
 from uavwind.model.dynamics import Controls, FlightState
@@ -222,13 +222,15 @@ def init(model: Model, strategy: Strategy) -> SimState:
     # additions of a nearly constant power bias the mean by ~1e-4.
     work_zero = jnp.zeros((), jnp.float64)
     command = reference_command(model)
-    zeros3 = jnp.zeros(3, jnp.int32)
+    count = jnp.int32(0)
+    per_control, per_event = jnp.zeros(len(Controls._fields), jnp.int32), jnp.zeros(len(GuidanceEvents._fields), jnp.int32)
     return SimState(
         flight=flight,
         work=Work(work_zero, work_zero, work_zero, work_zero, work_zero),
         actuators=Controls(wind_zero, wind_zero, wind_zero),  # replaced in ``run`` before stepping
         command=command,
-        health=Health(jnp.int32(0), jnp.int32(0), zeros3, zeros3, jnp.zeros(4, jnp.int32), jnp.int32(0), jnp.int32(0), jnp.int32(0)),
+        health=Health(nonfinite_steps=count, below_vmin_steps=count, bound_steps=per_control, rate_steps=per_control,
+                      guidance=per_event, above_vmax_steps=count, altitude_band_steps=count, load_factor_steps=count),
         step=jnp.int32(0),
         strategy_state=strategy.init(_context(model, strategy)),
     )

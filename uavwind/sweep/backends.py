@@ -21,7 +21,7 @@ from uavwind.errors import ConfigError, OptionError
 from uavwind.registry import Registry
 from uavwind.results.provenance import code_hash, config_hash, differing_keys
 from uavwind.runtime import setup, versions
-from uavwind.sweep.executor import run_chunk
+from uavwind.sweep import executor
 from uavwind.sweep.grid import plan
 
 
@@ -36,7 +36,7 @@ def local(*, devices: int | None = None):
 
     def run(plan, chunks):
         for chunk in chunks:
-            yield chunk, run_chunk(plan, chunk, devices)
+            yield chunk, executor.run_chunk(plan, chunk, devices)
 
     yield run
 
@@ -80,7 +80,7 @@ def compute_chunk(config_json: str, index: int, devices: int | None = None) -> t
 
     setup()  # the worker's own settings: its XLA_FLAGS (WORKER_ENV: one device, one thread)
     p = _plan(config_json)
-    return run_chunk(p, p.chunks[index], devices), worker_identity()
+    return executor.run_chunk(p, p.chunks[index], devices), worker_identity()
 
 
 # A worker is one process with one thread and one XLA host device, so N workers on N cores
