@@ -1,5 +1,10 @@
 """The Python API: config in, results out.  A thin face: a flight is ``results.simulation.fly``,
-a sweep ``sweep.runner``; the CLI is a thin layer over these functions."""
+a sweep ``sweep.runner``; the CLI is a thin layer over these functions.
+
+The sweep machinery is imported by the functions that run it: with it the results stack
+(xarray, zarr, pandas, scipy.stats, matplotlib) doubles the time ``import uavwind`` takes
+(1.9 s to 3.8 s on the 2-core machine), which every command, subprocess and Dask worker pays.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +16,6 @@ from uavwind import config as config_mod
 from uavwind import runtime
 from uavwind.results.simulation import SimulationResult, fly
 from uavwind.simulation.problem import Problem, normalize
-from uavwind.sweep import grid, runner
 
 
 def problem(config, overrides: Mapping[str, Any] | None = None, **sections) -> Problem:
@@ -58,6 +62,8 @@ def estimate(config, overrides: Mapping[str, Any] | None = None, *, out=None, re
         ``cost.Estimate``: ``flights``, ``trajectory_steps``, ``chunks``, ``seconds``,
         ``source`` (where the throughput comes from), ``describe()`` (the printed lines).
     """
+    from uavwind.sweep import grid, runner
+
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
     options = runner.RunOptions(out=out, resume=resume, devices=devices)
@@ -106,6 +112,8 @@ def sweep(
         ``xarray.Dataset`` with dimensions (strategy, [extra axes], frequency, seed, heading).
         ``attrs["computed_chunks"]`` lists the chunks this call computed.
     """
+    from uavwind.sweep import grid, runner
+
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
     options = runner.RunOptions(out, overwrite, resume, backend, scheduler, workers, progress, devices, figures)

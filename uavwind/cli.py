@@ -20,11 +20,7 @@ from uavwind import api
 from uavwind.config.files import CONFIG_DIR, parse_assignment
 from uavwind.errors import ConfigError, OptionError, OutputError
 from uavwind.guidance import check
-from uavwind.results import plots
-from uavwind.results.metrics import outside_envelope
-from uavwind.results.plots import sweep_figures
 from uavwind.results.simulation import json_safe
-from uavwind.results.store import MANIFEST
 from uavwind.sweep.backends import ChunkFailed
 
 
@@ -112,6 +108,8 @@ def _sweep_command(args, out, resume: bool) -> str:
 
 
 def _cmd_simulate(args):
+    from uavwind.results import plots
+
     if args.plot:
         plots.check_figure_path(args.plot)  # a format matplotlib cannot write: refused before the flight
     result = api.simulate(args.config, _overrides(args.set), seed_index=args.seed_index, record=args.plot is not None)
@@ -162,6 +160,8 @@ def _cmd_sweep(args):
         print(api.estimate(args.config, _overrides(args.set), out=out, resume=args.resume, devices=args.devices).describe())
         return 0
     progress = "quiet" if args.quiet else "auto"
+    from uavwind.results.store import MANIFEST  # the results stack where a command uses it (api.py says why)
+
     before = _stamp(Path(out) / MANIFEST)
 
     def hint():
@@ -176,6 +176,8 @@ def _cmd_sweep(args):
         figures=not args.no_figures), hint)
     n_bad = int((ds["nonfinite_steps"] > 0).sum())
     if not args.quiet:
+        from uavwind.results.metrics import outside_envelope
+
         n_out = int(outside_envelope(ds).sum())
         n_done = len(json.loads(ds.attrs["computed_chunks"]))
         where = f"on {ds.attrs['devices']} devices" if args.backend == "local" else "on Dask"
@@ -194,6 +196,8 @@ def _cmd_sweep(args):
 
 def _cmd_plot(args):
     try:
+        from uavwind.results.plots import sweep_figures
+
         paths = sweep_figures(args.results)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None

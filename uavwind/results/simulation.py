@@ -264,6 +264,9 @@ def flight_result(prob, summary, records=None) -> SimulationResult:
 def fly(prob, seed_index: int = 0, record: bool = False) -> SimulationResult:
     """Fly wind realization ``seed_index`` of ``prob`` (a ``problem.Problem``) through the shared
     compiled flight (``flight.run_compiled``)."""
-    out = run_compiled(prob.model, wind_key(prob.base_seed, int(seed_index)), prob.components, prob.schedule, record)
+    # The flown strategy's options alone: the compiled flight does not depend on the others a config lists.
+    own = {k: v for k, v in prob.model.strategies.items() if k == prob.strategy.name}
+    model = prob.model._replace(strategies=own)
+    out = run_compiled(model, wind_key(prob.base_seed, int(seed_index)), prob.components, prob.schedule, record)
     summary, records = out if record else (out, None)
     return flight_result(prob, summary, records)

@@ -112,7 +112,10 @@ def normalize(cfg: Config) -> Problem:
     envelope = Envelope(a["load_factor_max"], scales.length(sim["envelope_altitude_ft"]))
     tables = {name: component_table(cfg.data, "guidance", guidance.get(name)) for name in flown_strategies(cfg.data)}
     strategies = {name: guidance.get(name).configure(table, scales) for name, table in tables.items()}
+    # Only the strategies that have numeric options: the pytree's structure (and so what a
+    # compiled flight is keyed by) does not change with the strategies beside them.
     options = {name: guidance.get(name).normalize(table, scales) for name, table in tables.items()}
+    options = {name: o for name, o in options.items() if jax.tree_util.tree_leaves(o)}
     model = Model(aircraft, cast(gains), cast(params), cast(wind_spec), initial, cast(sensor_params), cast(envelope),
                   cast(options))
     steps_per_update = round(gd["update_s"] / sim["dt_s"])
