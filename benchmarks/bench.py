@@ -39,8 +39,8 @@ from uavwind.guidance.projected_power import projected_power
 from uavwind.guidance.second_order import derivatives
 from uavwind.simulation import flight
 from uavwind.simulation.problem import wind_key
-from uavwind.sweep import executor
-from uavwind.sweep import grid
+from uavwind.montecarlo import executor
+from uavwind.montecarlo import grid
 
 STRATEGIES = ["reference", "airspeed", "airspeed+heading"]
 

@@ -29,7 +29,7 @@ from benchmarks import bench
 from uavwind.model import closed_loop, dynamics, tracking
 from uavwind.simulation import flight
 from uavwind.simulation.problem import wind_key
-from uavwind.sweep import grid
+from uavwind.montecarlo import grid
 
 
 def _nudge(args, out):

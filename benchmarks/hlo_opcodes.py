@@ -11,8 +11,8 @@ import re
 
 import uavwind
 from uavwind import config
-from uavwind.sweep import executor
-from uavwind.sweep import grid
+from uavwind.montecarlo import executor
+from uavwind.montecarlo import grid
 
 uavwind.setup()
 plan = grid.plan(config.load(config.CONFIG_DIR / "quick.toml", {

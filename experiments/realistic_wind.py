@@ -26,7 +26,7 @@ import uavwind
 from uavwind.model.aircraft import v_ref
 from uavwind.results import metrics, plots, provenance, store
 from uavwind.results.variables import key_metadata
-from uavwind.sweep import grid
+from uavwind.montecarlo import grid
 from uavwind.wind import turbulence as T
 
 HERE = Path(__file__).resolve().parent
@@ -66,7 +66,7 @@ def run(config: str, out: Path, resume: bool, overrides=None):
         if same and len(written.get("chunks", {})) == len(grid.plan(cfg).chunks):
             return uavwind.open_sweep(out)
     exists = manifest.exists()
-    uavwind.sweep(path, overrides or {}, out=out, resume=resume and exists, overwrite=not (resume and exists))
+    uavwind.montecarlo(path, overrides or {}, out=out, resume=resume and exists, overwrite=not (resume and exists))
     return uavwind.open_sweep(out)  # as --from-results reads it (the section names the manifest's code hash)
 
 

@@ -99,7 +99,7 @@ def run_cached(strategy, config: str, overrides: dict | None = None, record: boo
 def throughput_record(tmp_path_factory):
     """The sweeps of the suite record their throughput here, not in the user's cache
     (``cost.record_path``): a test's tiny grid would mislead the next real estimate."""
-    from uavwind.sweep import cost
+    from uavwind.montecarlo import cost
 
     path = tmp_path_factory.mktemp("cache") / cost.RECORD
     with pytest.MonkeyPatch.context() as mp:

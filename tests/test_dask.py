@@ -19,7 +19,7 @@ from conftest import CONFIGS  # noqa: E402
 from helpers import FAULT, assert_identical  # noqa: E402
 
 from uavwind import api
-from uavwind.sweep import backends
+from uavwind.montecarlo import backends
 
 QUICK = CONFIGS / "quick.toml"
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from benchmarks import bench
-from uavwind.sweep import executor
+from uavwind.montecarlo import executor
 
 
 @pytest.fixture(scope="module")

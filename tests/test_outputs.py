@@ -20,7 +20,7 @@ import uavwind
 from uavwind import config
 from uavwind.results import dataset, metrics, plots
 from uavwind.results.variables import key_metadata
-from uavwind.sweep import grid
+from uavwind.montecarlo import grid
 
 PACKAGE = Path(uavwind.__file__).resolve().parent
 WORDED = {"aircraft.power_rate_frac_per_s": "1/s"}  # documented as "fraction of power_max per second"
@@ -109,7 +109,22 @@ def test_the_module_graph_has_no_cycle():
 # the ones above it (the leaves first, the public faces last).
 LAYERS = (("uavwind.errors", "uavwind.numerics", "uavwind.trig", "uavwind.registry", "uavwind.settings", "uavwind.runtime"),
           ("uavwind.wind",), ("uavwind.model",), ("uavwind.guidance",), ("uavwind.config",), ("uavwind.simulation",),
-          ("uavwind.results",), ("uavwind.sweep",), ("uavwind.api", "uavwind.cli", "uavwind.__main__"))
+          ("uavwind.results",), ("uavwind.montecarlo",), ("uavwind.api", "uavwind.cli", "uavwind.__main__"))
+
+
+def test_the_public_functions_are_not_shadowed_by_subpackages():
+    """``uavwind.sweep`` stays the function once every subpackage is imported (a subpackage
+    called ``sweep`` would replace it as an attribute of the package)."""
+    import importlib
+
+    import uavwind
+    from uavwind import api
+
+    for f in PACKAGE.rglob("*.py"):
+        parts = ("uavwind",) + f.relative_to(PACKAGE).with_suffix("").parts
+        if parts[-1] != "__main__":
+            importlib.import_module(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    assert uavwind.sweep is api.sweep and uavwind.simulate is api.simulate and uavwind.estimate is api.estimate
 
 
 def test_imports_flow_down_the_layers():

@@ -25,7 +25,7 @@ from uavwind import api, runtime
 from uavwind.cli import main
 from uavwind.results import store
 from uavwind.runtime import versions
-from uavwind.sweep import backends
+from uavwind.montecarlo import backends
 
 CORES = os.cpu_count() or 1
 NOWIND = str(CONFIGS / "nowind.toml")

@@ -465,7 +465,7 @@ def _unfinished(tmp_path):
     """A results directory as a sweep leaves it before its first commit (no simulation)."""
     from uavwind import config
     from uavwind.results import dataset
-    from uavwind.sweep import grid
+    from uavwind.montecarlo import grid
 
     # a frequency axis drawn on a log scale (max / min >= 100), where an empty panel used to fail
     log_axis = {"sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-4, 1e-3, 1e-2, 1e-1]}

@@ -22,8 +22,8 @@ from uavwind.cli import main
 from uavwind.results import metrics
 from uavwind.results.simulation import SUMMARY_CSV
 from uavwind.results.variables import VARIABLES
-from uavwind.sweep import executor
-from uavwind.sweep import grid, runner
+from uavwind.montecarlo import executor
+from uavwind.montecarlo import grid, runner
 
 QUICK = CONFIGS / "quick.toml"
 SMALL = {
@@ -346,7 +346,7 @@ def _sets(overrides):
 @pytest.fixture
 def fresh_record(tmp_path, monkeypatch):
     """An empty throughput record (``cost.record_path``) for this test alone."""
-    from uavwind.sweep import cost
+    from uavwind.montecarlo import cost
 
     path = tmp_path / "cache" / cost.RECORD
     monkeypatch.setattr(cost, "record_path", lambda: path)
@@ -402,7 +402,7 @@ def test_sweep_of_a_config_without_its_own_sweep_table_names_the_default_grid(tm
 def test_sweep_prints_its_cost_before_the_first_compile_and_records_its_throughput(small_sweep, capsys, monkeypatch, fresh_record):
     import sys
 
-    from uavwind.sweep import cost
+    from uavwind.montecarlo import cost
 
     compile_calls = executor._executable
 
@@ -431,7 +431,7 @@ def json_load(path):
 
 def test_estimate_uses_only_comparable_measurements_and_a_resumed_directory_first(fresh_record):
     import uavwind
-    from uavwind.sweep import cost
+    from uavwind.montecarlo import cost
 
     key = cost.machine_key(len(executor.devices()), "float64")
     wind = cost.wind_class(grid.plan(config.load(QUICK, COST)))

@@ -23,7 +23,7 @@ from uavwind.errors import ConfigError
 from uavwind.model.normalization import Scales
 from uavwind.simulation import problem
 from uavwind.simulation.problem import wind_key
-from uavwind.sweep import grid
+from uavwind.montecarlo import grid
 from uavwind.wind import turbulence as T
 
 SCANEAGLE = CONFIGS / "scaneagle.toml"

@@ -19,7 +19,7 @@ from uavwind.config.validation import load
 from uavwind.errors import ConfigError
 from uavwind.model.normalization import Scales
 from uavwind.simulation.problem import wind_key
-from uavwind.sweep import grid
+from uavwind.montecarlo import grid
 
 BASE = CONFIGS / "scaneagle.toml"
 SCALES = Scales(speed_fts=V_N_FTS, weight_lb=44.0)

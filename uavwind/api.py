@@ -1,5 +1,5 @@
 """The Python API: config in, results out.  A thin face: a flight is ``results.simulation.fly``,
-a sweep ``sweep.runner``; the CLI is a thin layer over these functions.
+a sweep ``montecarlo.runner``; the CLI is a thin layer over these functions.
 
 The sweep machinery is imported by the functions that run it: with it the results stack
 (xarray, zarr, pandas, scipy.stats, matplotlib) doubles the time ``import uavwind`` takes
@@ -62,7 +62,7 @@ def estimate(config, overrides: Mapping[str, Any] | None = None, *, out=None, re
         ``cost.Estimate``: ``flights``, ``trajectory_steps``, ``chunks``, ``seconds``,
         ``source`` (where the throughput comes from), ``describe()`` (the printed lines).
     """
-    from uavwind.sweep import grid, runner
+    from uavwind.montecarlo import grid, runner
 
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
@@ -98,7 +98,7 @@ def sweep(
         resume: finish the sweep in ``out``: only the chunks its manifest does not list (or
             whose files fail their checksum) are computed; refused if ``out`` holds another
             config.
-        backend: "local" (this process, every core) or "dask" (see ``uavwind.sweep.backends``).
+        backend: "local" (this process, every core) or "dask" (see ``uavwind.montecarlo.backends``).
         scheduler: with ``backend="dask"``, a scheduler address; ``None`` starts a
             ``LocalCluster`` of ``workers`` single-threaded workers (default one per core).
         progress: "auto" (bar on a terminal, lines otherwise), "bar", "lines" or "quiet".
@@ -112,7 +112,7 @@ def sweep(
         ``xarray.Dataset`` with dimensions (strategy, [extra axes], frequency, seed, heading).
         ``attrs["computed_chunks"]`` lists the chunks this call computed.
     """
-    from uavwind.sweep import grid, runner
+    from uavwind.montecarlo import grid, runner
 
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()

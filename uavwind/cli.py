@@ -21,7 +21,7 @@ from uavwind.config.files import CONFIG_DIR, parse_assignment
 from uavwind.errors import ConfigError, OptionError, OutputError
 from uavwind.guidance import check
 from uavwind.results.simulation import json_safe
-from uavwind.sweep.backends import ChunkFailed
+from uavwind.montecarlo.backends import ChunkFailed
 
 
 class _Parser(argparse.ArgumentParser):
@@ -300,6 +300,9 @@ def main(argv=None) -> int:
         print(f"{start}uavwind: interrupted; {e}", file=sys.stderr, flush=True)
         if e.running:  # a compile or a chunk in its thread: every committed chunk is on disk already
             sys.stdout.flush()
+            # That line is the last: what the work's threads print while the process ends
+            # (zarr's pending writes, say) goes nowhere.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stderr.fileno())
             os._exit(INTERRUPTED)
         return INTERRUPTED
     except KeyboardInterrupt:

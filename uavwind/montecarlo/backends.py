@@ -21,8 +21,8 @@ from uavwind.errors import ConfigError, OptionError
 from uavwind.registry import Registry
 from uavwind.results.provenance import code_hash, config_hash, differing_keys
 from uavwind.runtime import setup, versions
-from uavwind.sweep import executor
-from uavwind.sweep.grid import plan
+from uavwind.montecarlo import executor
+from uavwind.montecarlo.grid import plan
 
 
 class ChunkFailed(RuntimeError):

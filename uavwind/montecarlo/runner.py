@@ -26,7 +26,7 @@ from uavwind.results import store as store_mod
 from uavwind.results.metrics import nearest
 from uavwind.results.simulation import SUMMARY_CSV, TRAJECTORY_NPZ, fly
 from uavwind.simulation.problem import normalize
-from uavwind.sweep import backends, cost, executor
+from uavwind.montecarlo import backends, cost, executor
 
 
 @dataclass(frozen=True)

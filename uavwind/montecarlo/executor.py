@@ -19,7 +19,7 @@ from uavwind.errors import OptionError
 from uavwind.results.variables import output_names
 from uavwind.simulation.flight import run
 from uavwind.simulation.problem import wind_key
-from uavwind.sweep.grid import Chunk, Plan, _chunk_indices, axis_arrays, trajectory_model
+from uavwind.montecarlo.grid import Chunk, Plan, _chunk_indices, axis_arrays, trajectory_model
 
 
 def _trajectories(base_model, axis_leaves, indices, base_seed, leaf_ids, components, schedule):
