@@ -25,7 +25,7 @@ def main():
     curves = {}
     for dtype in ("float64", "float32"):
         start = time.perf_counter()
-        ds = uavwind.montecarlo(QUICK, {"simulation.dtype": dtype}, progress="quiet")
+        ds = uavwind.sweep(QUICK, {"simulation.dtype": dtype}, progress="quiet")
         out[f"wall_s_{dtype}"] = time.perf_counter() - start
         curves[dtype] = {m: metrics.seed_statistics(metrics.benefit(ds, m))["mean"].values for m in metrics.MEASURES}
     for m in metrics.MEASURES:

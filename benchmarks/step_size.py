@@ -40,7 +40,7 @@ def run(out: Path, resume: bool) -> None:
     for dt in STEPS:
         path = directory(out, dt)
         finish = resume and (path / "manifest.json").exists()
-        uavwind.montecarlo(REPO / "configs" / "paper.toml", {**GRID, "simulation.dt_s": dt}, out=path, resume=finish,
+        uavwind.sweep(REPO / "configs" / "paper.toml", {**GRID, "simulation.dt_s": dt}, out=path, resume=finish,
                       overwrite=not finish, progress="lines", figures=False)
 
 

@@ -66,7 +66,7 @@ def run(config: str, out: Path, resume: bool, overrides=None):
         if same and len(written.get("chunks", {})) == len(grid.plan(cfg).chunks):
             return uavwind.open_sweep(out)
     exists = manifest.exists()
-    uavwind.montecarlo(path, overrides or {}, out=out, resume=resume and exists, overwrite=not (resume and exists))
+    uavwind.sweep(path, overrides or {}, out=out, resume=resume and exists, overwrite=not (resume and exists))
     return uavwind.open_sweep(out)  # as --from-results reads it (the section names the manifest's code hash)
 
 

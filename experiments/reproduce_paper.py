@@ -223,7 +223,7 @@ def main(argv=None):
             if args.from_results:
                 runs[flight, name] = uavwind.open_sweep(where / name)
                 continue
-            runs[flight, name] = uavwind.montecarlo(args.config, {**overrides, **model_overrides, **extra}, out=where / name,
+            runs[flight, name] = uavwind.sweep(args.config, {**overrides, **model_overrides, **extra}, out=where / name,
                                                progress="auto" if name == "main" else "quiet", **keep(where / name, args.resume))
     if args.level_only:
         report = Path(args.report)

@@ -187,7 +187,7 @@ def test_sweep_over_a_new_models_key_with_the_new_strategy(components, tmp_path)
     cfg = _config(wind={"model": "rotating"})
     cfg["sweep"] = {"strategies": ["reference", "upwind"], "headings_deg": [0.0, 180.0], "seeds": 2,
                     "axes": {"wind.rotating.turn_rate_deg_per_s": rates, "guidance.upwind.gain": gains}}
-    ds = uavwind.montecarlo(cfg, out=tmp_path / "out", progress="quiet", devices=1)  # one compile
+    ds = uavwind.sweep(cfg, out=tmp_path / "out", progress="quiet", devices=1)  # one compile
     dim, gain = "wind.rotating.turn_rate_deg_per_s", "guidance.upwind.gain"
     assert ds["mean_power"].dims == ("strategy", dim, gain, "seed", "heading")
     assert list(ds[dim].values) == rates and list(ds[gain].values) == gains

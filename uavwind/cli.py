@@ -297,13 +297,17 @@ def main(argv=None) -> int:
         return 1
     except Interrupted as e:
         start = "\n" if sys.stderr.isatty() else ""  # below a progress bar's line, not on it
-        print(f"{start}uavwind: interrupted; {e}", file=sys.stderr, flush=True)
+        line = f"{start}uavwind: interrupted; {e}\n"
         if e.running:  # a compile or a chunk in its thread: every committed chunk is on disk already
             sys.stdout.flush()
-            # That line is the last: what the work's threads print while the process ends
-            # (zarr's pending writes, say) goes nowhere.
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stderr.fileno())
+            sys.stderr.flush()
+            # The line is the last: the work's threads run on until the exit, and what they
+            # print meanwhile (zarr's unfinished writes, say) goes to /dev/null, not after it.
+            terminal = os.dup(2)
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+            os.write(terminal, line.encode())
             os._exit(INTERRUPTED)
+        print(line, end="", file=sys.stderr, flush=True)
         return INTERRUPTED
     except KeyboardInterrupt:
         print("uavwind: interrupted", file=sys.stderr, flush=True)
