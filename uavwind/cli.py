@@ -14,6 +14,7 @@ import os
 import shlex
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 from uavwind import api
@@ -296,6 +297,9 @@ def main(argv=None) -> int:
         print(f"uavwind: error: {e}", file=sys.stderr)
         return 1
     except Interrupted as e:
+        # zarr's writes cut short leave coroutines that the interpreter's exit reports as
+        # "never awaited" after the line below; the chunks they belong to are not committed.
+        warnings.filterwarnings("ignore", message="coroutine .* was never awaited", category=RuntimeWarning)
         start = "\n" if sys.stderr.isatty() else ""  # below a progress bar's line, not on it
         line = f"{start}uavwind: interrupted; {e}\n"
         if e.running:  # a compile or a chunk in its thread: every committed chunk is on disk already
