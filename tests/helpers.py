@@ -50,3 +50,40 @@ def assert_refused(config, override: dict, key: str, capsys):
     assert cli.main(args) == 2
     err = capsys.readouterr().err
     assert key in err and "Traceback" not in err
+
+
+# The per-sample arrays of a recorded flight that the figures read.
+TRAJECTORY_NAMES = ("time_s x_ft y_ft h_ft airspeed_fts heading_deg power power_hp lift_coefficient bank_deg "
+                    "airspeed_command_fts heading_command_deg wind_x_fts wind_y_fts").split()
+
+
+def fake_chunk(plan, chunk, n_devices=None) -> dict:
+    """Stands for ``executor.run_chunk`` in tests of file logic: no flight is compiled or flown.
+
+    Every value is a function of the variable's name and of the value's place in the whole
+    grid (not in the chunk), so a chunk written to the wrong region, computed twice or lost
+    reads back different from an uninterrupted sweep.
+    """
+    import zlib
+
+    from uavwind.results import dataset
+
+    coords = dataset.sweep_coords(plan)
+    region = dataset.chunk_region(plan, chunk)
+    arrays = {}
+    for name, v in plan.variables.items():
+        shape = plan.shape + tuple(coords[d].size for d in v.dims)
+        place = np.arange(int(np.prod(shape))).reshape(shape)[tuple(region[d] for d in plan.dims)]
+        value = (place * 7 + zlib.crc32(name.encode())) % 1009  # >= 0: a count, never a fill value (-1)
+        arrays[name] = (value + 0.25 if np.issubdtype(v.dtype, np.floating) else value).astype(v.dtype)
+    return arrays
+
+
+def fake_sample_flight(prob, seed_index=0, record=False):
+    """Stands for ``results.simulation.fly`` of the sample-trajectory figure: a level circle."""
+    from types import SimpleNamespace
+
+    t = np.linspace(0.0, 200.0, 201)
+    trajectory = {n: np.cos(t / 30.0 + i) for i, n in enumerate(TRAJECTORY_NAMES)}
+    trajectory["time_s"] = t
+    return SimpleNamespace(trajectory=trajectory, config=prob.config.to_dict(), mean_power=1.0)

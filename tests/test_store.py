@@ -2,11 +2,14 @@
 
 Every check compares against one uninterrupted sweep of a small 4-chunk grid; a resumed or
 repaired directory must hold bit-identical numbers, and only the missing chunks may be
-computed again (``attrs["computed_chunks"]``).
+computed again (``attrs["computed_chunks"]``).  These are tests of file logic: the flights
+are ``helpers.fake_chunk`` (no compile), except in the tests marked ``real_flights``, whose
+sweeps run in a subprocess.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -20,10 +23,12 @@ import time
 import numpy as np
 import pytest
 import xarray as xr
-from helpers import CHUNKS, FAULT, FAULT_SETS, QUICK, assert_identical, manifest  # noqa: F401  (shared with test_dask, test_runtime)
+from helpers import (  # noqa: F401  (CHUNKS, FAULT, ... shared with test_dask, test_runtime)
+    CHUNKS, FAULT, FAULT_SETS, QUICK, TRAJECTORY_NAMES, assert_identical, fake_chunk, fake_sample_flight, manifest)
 
 from uavwind import api, errors, open_sweep
 from uavwind.cli import main
+from uavwind.montecarlo import executor, runner
 from uavwind.results import provenance, store
 from uavwind.results.simulation import SWEEP_STORE
 
@@ -32,12 +37,43 @@ def listed(path) -> set[int]:
     return {int(i) for i in manifest(path)["chunks"]}
 
 
+def _no_flight(*args, **kwargs):
+    raise AssertionError("a test of file logic compiled a flight")
+
+
+@contextlib.contextmanager
+def fake_flights():
+    """Chunks from ``helpers.fake_chunk``, the sample trajectory from ``fake_sample_flight``."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(executor, "run_chunk", fake_chunk)
+        mp.setattr(executor, "_executable", _no_flight)
+        mp.setattr(runner, "fly", fake_sample_flight)
+        yield
+
+
+@pytest.fixture(autouse=True)
+def _fake_flights(request):
+    if request.node.get_closest_marker("real_flights"):
+        yield
+    else:
+        with fake_flights():
+            yield
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     """One uninterrupted sweep, written to disk."""
     out = tmp_path_factory.mktemp("store") / "full"
-    ds = api.sweep(QUICK, FAULT, out=out, progress="quiet")
+    with fake_flights():
+        ds = api.sweep(QUICK, FAULT, out=out, progress="quiet")
     return ds, out
+
+
+@pytest.fixture(scope="module")
+def real_reference(tmp_path_factory):
+    """The uninterrupted sweep of ``reference``, flown."""
+    out = tmp_path_factory.mktemp("store") / "flown"
+    return api.sweep(QUICK, FAULT, out=out, progress="quiet", figures=False), out
 
 
 def copy_of(reference, tmp_path):
@@ -228,7 +264,8 @@ def test_write_failure_stops_cleanly_and_keeps_finished_chunks(reference, tmp_pa
     assert_identical(ds, reference[0])
 
 
-def test_sigkill_then_resume_is_identical_and_recomputes_only_missing_chunks(reference, tmp_path):
+@pytest.mark.real_flights
+def test_sigkill_then_resume_is_identical_and_recomputes_only_missing_chunks(real_reference, tmp_path):
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "uavwind", "sweep", str(QUICK), "--out", str(out)] + FAULT_SETS
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
@@ -246,8 +283,8 @@ def test_sigkill_then_resume_is_identical_and_recomputes_only_missing_chunks(ref
     time.sleep(0.1)
     ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert sorted(json.loads(ds.attrs["computed_chunks"])) == sorted(set(range(CHUNKS)) - done)
-    assert_identical(ds, reference[0])
-    assert_identical(open_sweep(out), reference[0])
+    assert_identical(ds, real_reference[0])
+    assert_identical(open_sweep(out), real_reference[0])
 
 
 # ------------------------------------------------------------------ data safety (issue 12)
@@ -435,7 +472,8 @@ def test_ctrl_c_in_the_run_loop_prints_the_resume_command_and_exits_130(referenc
     assert_identical(open_sweep(out), reference[0])
 
 
-def test_sigint_during_compile_exits_at_once_with_one_line(reference, tmp_path):
+@pytest.mark.real_flights
+def test_sigint_during_compile_exits_at_once_with_one_line(tmp_path):
     out = tmp_path / "sigint"
     env = {**os.environ, "UAVWIND_CACHE_DIR": ""}  # no cached program: the first chunk compiles
     cmd = [sys.executable, "-m", "uavwind", "sweep", str(QUICK), "--out", str(out)] + FAULT_SETS
@@ -494,12 +532,10 @@ def test_figures_of_a_sweep_in_which_every_flight_went_nonfinite(tmp_path, capsy
         region = dataset.chunk_region(plan, chunk)
         part = dataset.chunk_dataset(plan, chunk, {n: template[n].isel(region).values for n in template.data_vars})
         s.write_chunk(chunk, part, 0.0)
-    names = ("time_s x_ft y_ft h_ft airspeed_fts heading_deg power power_hp lift_coefficient bank_deg "
-             "airspeed_command_fts heading_command_deg wind_x_fts wind_y_fts").split()
     meta = {"strategy": "airspeed+heading", "seed": 0, "wind.sinusoidal.frequency_rad_per_ft": 0.05,
             "simulation.heading_deg": 0.0, "wind": "sinusoidal", "mean_power": None}
     np.savez_compressed(out / TRAJECTORY_NPZ, meta=np.array(json.dumps(meta)),
-                        **{n: np.arange(20.0) if n == "time_s" else np.full(20, np.nan) for n in names})
+                        **{n: np.arange(20.0) if n == "time_s" else np.full(20, np.nan) for n in TRAJECTORY_NAMES})
     assert np.isnan(open_sweep(out)["mean_power"]).all() and open_sweep(out).attrs["complete"] == 1
     assert main(["plot", str(out)]) == 0
     for stem in ("benefit_vs_frequency", "benefit_vs_heading", "trajectory"):
