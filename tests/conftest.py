@@ -95,6 +95,16 @@ def run_cached(strategy, config: str, overrides: dict | None = None, record: boo
     return _RUN_CACHE[key]
 
 
+# pytest-xdist hands whole modules to its workers in collection order: the longest first
+# (measured, benchmarks/README.md), so that the two workers finish together.
+LONGEST_FIRST = ("test_turbulence", "test_sweep", "test_strategies", "test_horizon", "test_store", "test_dask")
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.module.__name__, len(rank)))  # stable: a module's order is kept
+
+
 @pytest.fixture(scope="session", autouse=True)
 def throughput_record(tmp_path_factory):
     """The sweeps of the suite record their throughput here, not in the user's cache

@@ -27,10 +27,13 @@ QUICK = CONFIGS / "quick.toml"
 @pytest.fixture(scope="module")
 def quick_local():
     """The FAULT grid (2 strategies x 4 frequencies x 2 seeds x 12 headings, 200 s), local, in
-    chunks of 2 frequencies: each of the 2 devices flies 24 trajectories per strategy, the
-    program a worker (one device) runs for FAULT's chunks of 1 frequency, so the workers load
-    it from the persistent compilation cache rather than compile it."""
-    return api.sweep(QUICK, {**FAULT, "sweep.values_per_chunk": 2}, progress="quiet", devices=2)
+    chunks of 1 frequency (test_store's flown reference: its program is compiled already)."""
+    return api.sweep(QUICK, FAULT, progress="quiet")
+
+
+# The Dask sweeps below, in chunks of 2 frequencies: the workers of the first compile their
+# program, those of the second load it from the persistent compilation cache.
+IN_PAIRS = {**FAULT, "sweep.values_per_chunk": 2}
 
 
 @pytest.fixture(scope="module")
@@ -42,11 +45,11 @@ def cluster():
 
 def test_local_cluster_matches_local_backend_bit_for_bit_in_other_chunks(quick_local, tmp_path):
     # The backend's own LocalCluster (no scheduler address), 2 workers, results on disk, and
-    # chunks of 1 frequency against the local sweep's 2 (one sweep for both claims: each
+    # chunks of 2 frequencies against the local sweep's 1 (one sweep for both claims: each
     # Dask sweep starts fresh worker processes, the suite's most expensive step).
-    ds = api.sweep(QUICK, FAULT, backend="dask", workers=2, out=tmp_path / "dask", progress="quiet", figures=False)
-    assert ds.attrs["backend"] == "dask" and ds.attrs["chunks"] == 4  # 4 frequencies one by one
-    assert quick_local.attrs["chunks"] == 2
+    ds = api.sweep(QUICK, IN_PAIRS, backend="dask", workers=2, out=tmp_path / "dask", progress="quiet", figures=False)
+    assert ds.attrs["backend"] == "dask" and ds.attrs["chunks"] == 2  # 4 frequencies in blocks of 2
+    assert quick_local.attrs["chunks"] == 4
     assert_identical(ds, quick_local)
     from uavwind import open_sweep
 
@@ -86,7 +89,7 @@ def test_worker_killed_mid_chunk_is_retried(cluster, quick_local):
     killer = threading.Thread(target=kill_a_busy_worker)
     killer.start()
     try:
-        ds = api.sweep(QUICK, FAULT, backend="dask", scheduler=cluster.scheduler_address, progress="quiet")
+        ds = api.sweep(QUICK, IN_PAIRS, backend="dask", scheduler=cluster.scheduler_address, progress="quiet")
     finally:
         killer.join()
         client.close()
