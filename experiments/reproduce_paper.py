@@ -24,7 +24,7 @@ from scipy import stats
 
 import uavwind
 from uavwind.config.files import parse_assignment
-from uavwind.results import metrics, plots
+from uavwind.results import metrics, plots, store
 from uavwind.results.store import MANIFEST
 
 HERE = Path(__file__).resolve().parent
@@ -195,7 +195,7 @@ def figures(results: Path, suffix: str, figs: Path):
     """Redraw a sweep's figures from disk with this code (a report written --from-results
     gets today's figures) and copy them into the report's ``figs`` with ``suffix``."""
     figs.mkdir(exist_ok=True)
-    plots.sweep_figures(results)
+    store.record_outputs(results, plots.sweep_figures(results))
     for name in ("benefit_vs_frequency", "benefit_vs_heading", "trajectory"):
         shutil.copy(results / "figures" / f"{name}.png", figs / f"{name}{suffix}.png")
 

@@ -230,6 +230,28 @@ def test_a_second_sweep_on_a_directory_in_use_is_refused(reference, tmp_path, ca
     assert json.loads(ds.attrs["computed_chunks"]) == []
 
 
+def test_the_directory_stays_locked_until_its_figures_are_written(tmp_path, monkeypatch):
+    """A second sweep (a real second process) started while the first draws its figures is
+    refused, and the first's files are all there when it returns."""
+    from uavwind.results import plots
+
+    out = tmp_path / "busy"
+    real, seen = plots.sweep_figures, {}
+
+    def second_sweep_meanwhile(directory, ds=None):
+        cmd = [sys.executable, "-m", "uavwind", "sweep", str(QUICK), "--out", str(out), "--overwrite", "--quiet"] + FAULT_SETS
+        seen["second"] = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        return real(directory, ds)
+
+    monkeypatch.setattr(plots, "sweep_figures", second_sweep_meanwhile)
+    api.sweep(QUICK, FAULT, out=out, progress="quiet")
+    second = seen["second"]
+    assert second.returncode == 2 and "another uavwind sweep is writing" in second.stderr, second.stderr
+    m = manifest(out)
+    assert listed(out) == set(range(CHUNKS)) and m["outputs"] and all((out / o).is_file() for o in m["outputs"])
+    assert (out / "summary.csv").is_file() and (out / "trajectory.npz").is_file()
+
+
 def test_overwrite_and_resume_are_exclusive(tmp_path):
     with pytest.raises(errors.OutputError, match="choose one"):
         api.sweep(QUICK, FAULT, out=tmp_path / "x", resume=True, overwrite=True, progress="quiet")

@@ -197,9 +197,11 @@ def _cmd_sweep(args):
 
 def _cmd_plot(args):
     try:
+        from uavwind.results import store
         from uavwind.results.plots import sweep_figures
 
         paths = sweep_figures(args.results)
+        store.record_outputs(args.results, paths)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
     except OSError as e:  # figures/ cannot be created or written

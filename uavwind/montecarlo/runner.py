@@ -24,7 +24,7 @@ from uavwind.errors import OptionError
 from uavwind.results import dataset, metrics, plots
 from uavwind.results import store as store_mod
 from uavwind.results.metrics import nearest
-from uavwind.results.simulation import SUMMARY_CSV, TRAJECTORY_NPZ, fly
+from uavwind.results.simulation import fly
 from uavwind.simulation.problem import normalize
 from uavwind.montecarlo import backends, cost, executor
 
@@ -215,7 +215,8 @@ def sweep(plan, options: RunOptions, source=None, overrides: Mapping[str, Any] |
     if progress != "quiet":
         print(est.describe(), file=sys.stderr, flush=True)
     # The backend is made ready (a cluster reached or started) before the results directory
-    # is touched, so an unreachable scheduler never costs the results of an earlier run.
+    # is touched, so an unreachable scheduler never costs the results of an earlier run.  The
+    # directory stays locked until its last file (the figures) is written.
     with backend_context(devices=devices, **backend_options) as run_chunks, \
             (store_mod.exclusive(path) if path is not None else contextlib.nullcontext()):
         start = time.time()
@@ -245,27 +246,32 @@ def sweep(plan, options: RunOptions, source=None, overrides: Mapping[str, Any] |
                 bar.update(label, plan.chunk_trajectory_steps(chunk))
         finally:
             bar.close()
-    rate = bar.measured()
-    if rate is not None and backend == "local":  # the next estimate on this machine starts from it
-
-        cost.record(cost.machine_key(len(executor.devices(devices)), plan.config["simulation"]["dtype"]), *rate,
-                    chunk_flights=plan.chunk_flights, config=plan.config.source, wind=cost.wind_class(plan))
-    wall = earlier + time.time() - start  # every call on this directory, when resumed
-    template.attrs.update({"wall_time_s": wall, "backend": backend, "computed_chunks": json.dumps(sorted(computed))})
-    template.attrs["devices"] = len(executor.devices(devices)) if backend == "local" else "per worker"
-    if store is not None:
-        try:
-            store.set_attrs({k: template.attrs[k] for k in ("wall_time_s", "backend", "devices", "computed_chunks")})
-            metrics.summary_table(template).to_csv(path / SUMMARY_CSV, index=False)
-            if options.figures:
-                _write_sample_trajectory(plan, path)
-                plots.sweep_figures(path, template)
-        except OSError as e:
-            raise store_mod.OutputError(
-                f"{path}: every chunk is saved, but writing the summary and figures failed ({e.strerror or e}); "
-                "fix the cause and rerun with --resume (nothing is recomputed)"
-            ) from None
+        rate = bar.measured()
+        if rate is not None and backend == "local":  # the next estimate on this machine starts from it
+            cost.record(cost.machine_key(len(executor.devices(devices)), plan.config["simulation"]["dtype"]), *rate,
+                        chunk_flights=plan.chunk_flights, config=plan.config.source, wind=cost.wind_class(plan))
+        wall = earlier + time.time() - start  # every call on this directory, when resumed
+        template.attrs.update({"wall_time_s": wall, "backend": backend, "computed_chunks": json.dumps(sorted(computed))})
+        template.attrs["devices"] = len(executor.devices(devices)) if backend == "local" else "per worker"
+        if store is not None:
+            _finish(store, template, options.figures)
     return template
+
+
+def _finish(store, template, figures: bool) -> None:
+    """Everything of a results directory after its last chunk: the attributes, ``summary.csv``,
+    and with ``figures`` the sample trajectory and the figures (listed in the manifest)."""
+    try:
+        store.set_attrs({k: template.attrs[k] for k in ("wall_time_s", "backend", "devices", "computed_chunks")})
+        store.write_summary(metrics.summary_table(template))
+        if figures:
+            store.write_sample_trajectory(*_sample_trajectory(store.plan))
+            store.record_outputs(plots.sweep_figures(store.path, template))
+    except OSError as e:
+        raise store_mod.OutputError(
+            f"{store.path}: every chunk is saved, but writing the summary and figures failed ({e.strerror or e}); "
+            "fix the cause and rerun with --resume (nothing is recomputed)"
+        ) from None
 
 
 def _short(value) -> str:
@@ -290,10 +296,10 @@ def sample_point(plan) -> dict:
     return point
 
 
-def _write_sample_trajectory(plan, path: Path, every: int = 10):
+def _sample_trajectory(plan, every: int = 10) -> tuple[dict, dict]:
+    """The sample flight of the trajectory figure: its arrays (every ``every``-th sample) and its grid point."""
     point = sample_point(plan)
     overrides = {k: v for k, v in point.items() if k not in ("strategy", "seed")}
     r = fly(normalize(plan.config.replace({"guidance.strategy": point["strategy"], **overrides})), point["seed"], record=True)
     arrays = {k: v[::every] for k, v in r.trajectory.items()}
-    meta = json.dumps({**point, "wind": r.config["wind"]["model"], "mean_power": r.mean_power})
-    np.savez_compressed(path / TRAJECTORY_NPZ, meta=np.array(meta), **arrays)
+    return arrays, {**point, "wind": r.config["wind"]["model"], "mean_power": r.mean_power}

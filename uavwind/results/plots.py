@@ -17,7 +17,7 @@ from uavwind.errors import ConfigError, OutputError
 from uavwind.results import metrics
 from uavwind.results.metrics import nearest
 from uavwind.results.simulation import TRAJECTORY_NPZ
-from uavwind.results.store import open_sweep, record_outputs
+from uavwind.results.store import open_sweep
 
 matplotlib.use("Agg")
 
@@ -371,7 +371,7 @@ def _save(fig, path_stem):
 
 def sweep_figures(directory, ds=None):
     """Every figure of a results directory: benefit vs frequency, benefit vs heading, and the
-    sample trajectory.  Returns the written paths, which the directory's manifest lists
+    sample trajectory.  Returns the written paths, for the directory's manifest to list
     (``store.record_outputs``: ``--overwrite`` may replace them).
 
     Args:
@@ -406,5 +406,4 @@ def sweep_figures(directory, ds=None):
         title = trajectory_title(cfg, meta["seed"], swept)
         for ext in ("png", "pdf"):
             paths.append(_trajectory_figure(tr, title, figs / f"trajectory.{ext}"))
-    record_outputs(directory, paths)
     return paths

@@ -133,22 +133,25 @@ def _remove(entries: list[Path]) -> None:
             entry.unlink(missing_ok=True)
 
 
+def _with_outputs(manifest: dict, directory: Path, paths) -> dict:
+    # Paths as written (not resolved: figures/ may be a link); none outside the directory.
+    rel = {Path(os.path.relpath(p, directory)).as_posix() for p in paths}
+    rel = {r for r in rel if not r.startswith("../")}
+    return {**manifest, "outputs": sorted(set(manifest.get("outputs", [])) | rel)}
+
+
 def record_outputs(directory, paths) -> None:
     """Add ``paths`` (files written into the results directory ``directory``, e.g. the
-    figures) to its manifest's ``outputs``, so that ``--overwrite`` may replace them.
-    Nothing is recorded in a directory without a readable manifest."""
+    figures of ``uavwind plot``) to its manifest's ``outputs``, so that ``--overwrite`` may
+    replace them.  Nothing is recorded in a directory without a readable manifest, nor in
+    one a sweep is writing (``Store.record_outputs`` records a sweep's own)."""
     path = Path(directory)
-    # Paths as written (not resolved: figures/ may be a link); none outside the directory.
-    rel = {Path(os.path.relpath(p, path)).as_posix() for p in paths}
-    rel = {r for r in rel if not r.startswith("../")}
     try:
         # Under the sweep's lock: a sweep writing the directory rebuilds the manifest at each
         # chunk (and records its figures when it finishes), so a plot drawn meanwhile is not
         # recorded rather than racing it.
         with exclusive(path):
-            manifest = _read_manifest(path)
-            manifest["outputs"] = sorted(set(manifest.get("outputs", [])) | rel)
-            _write_json_atomic(path / MANIFEST, manifest)
+            _write_json_atomic(path / MANIFEST, _with_outputs(_read_manifest(path), path, paths))
     except OutputError:
         return
 
@@ -239,6 +242,20 @@ class Store:
 
     def set_attrs(self, attrs: dict) -> None:
         zarr.open_group(str(self.zarr_path), mode="a").attrs.update(attrs)
+
+    def write_summary(self, table) -> None:
+        """``summary.csv``: ``table`` (a pandas DataFrame, ``metrics.summary_table``)."""
+        table.to_csv(self.path / SUMMARY_CSV, index=False)
+
+    def write_sample_trajectory(self, arrays: dict, meta: dict) -> None:
+        """``trajectory.npz``: the sample flight's per-sample ``arrays`` and its grid point ``meta``."""
+        np.savez_compressed(self.path / TRAJECTORY_NPZ, meta=np.array(json.dumps(meta)), **arrays)
+
+    def record_outputs(self, paths) -> None:
+        """List ``paths`` (the figures this sweep drew) in the manifest's ``outputs``."""
+        manifest = _with_outputs(self._manifest, self.path, paths)
+        _write_json_atomic(self.path / MANIFEST, manifest)
+        self._manifest = manifest
 
     def load_done(self, template) -> None:
         """Copy the finished chunks' values from disk into ``template`` (in place)."""
