@@ -50,7 +50,7 @@ def test_sweep_equals_single_flights(small_sweep):
             QUICK,
             {**{k: v for k, v in SMALL.items() if not k.startswith("sweep.")}, "guidance.strategy": strategy,
              "simulation.heading_deg": heading, "wind.sinusoidal.frequency_rad_per_ft": freq},
-            seed_index=seed,
+            seed_index=seed, record=True,  # recorded: airspeed+heading's is the program of the sweep's sample flight
         )
         got = float(ds["mean_power"].sel(strategy=strategy, frequency=freq, seed=seed, heading=heading))
         assert math.isclose(got, r.mean_power, rel_tol=1e-12), (strategy, freq, seed, heading, got, r.mean_power)
