@@ -114,21 +114,40 @@ def test_usage_errors_exit_2(capsys):
     assert e.value.code == 2
 
 
-def test_bad_seed_index_exits_2(capsys):
-    assert cli.main(["simulate", str(CONFIGS / "nowind.toml"), "--seed-index", "-1"]) == 2
-    assert "seed_index -1: must be an integer >= 0" in capsys.readouterr().err
+@pytest.mark.parametrize("value", ["-1", "4294967296", "1000000000000"])
+def test_bad_seed_index_exits_2(capsys, value):
+    assert cli.main(["simulate", str(CONFIGS / "nowind.toml"), "--seed-index", value]) == 2
+    err = capsys.readouterr().err
+    assert f"--seed-index {value}: must be an integer >= 0, <= 4294967295" in err and len(err.strip().splitlines()) == 1
     with pytest.raises(SystemExit) as e:  # not an integer: argparse's usage error
         cli.main(["simulate", str(CONFIGS / "nowind.toml"), "--seed-index", "1.5"])
     assert e.value.code == 2 and "--seed-index" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("seed_index", [-1, 1.5, True, "2"])
+@pytest.mark.parametrize("seed_index", [-1, 1.5, True, "2", 2**32])
 def test_api_seed_index_must_be_a_non_negative_integer(seed_index):
     from uavwind import api
     from uavwind.errors import ConfigError
 
     with pytest.raises(ConfigError, match="seed_index"):
         api.simulate(CONFIGS / "nowind.toml", seed_index=seed_index)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--set", "wind.seed=18446744073709551616"], "<= 9223372036854775807"),
+    (["--set", "wind.seed=-1"], ">= 0"),
+    (["--set", "sweep.seeds=4294967297"], "<= 4294967296"),  # seed indices up to 2^32 - 1
+])
+def test_a_base_seed_beyond_the_prngs_range_exits_2(capsys, args, needle):
+    assert cli.main(["simulate", str(CONFIGS / "quick.toml")] + args) == 2
+    err = capsys.readouterr().err
+    assert "seed" in err and needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_check_hessian_seed_beyond_the_prngs_range_exits_2(capsys):
+    assert cli.main(["check-hessian", "--seed", "99999999999999999999"]) == 2
+    err = capsys.readouterr().err
+    assert "--seed 99999999999999999999: must be an integer >= 0, <= 9223372036854775807" in err
 
 
 def test_seed_index_picks_the_wind_realization(capsys):
@@ -233,3 +252,13 @@ def test_simulation_result_repr_is_short_and_the_config_stays_an_attribute(sim):
     assert "ENVELOPE" not in text and "ENVELOPE" not in repr(r)
     outside = dataclasses.replace(r, health={**r.health, "outside_envelope": True, "above_vmax_fraction": 0.1})
     assert "OUTSIDE THE ENVELOPE" in repr(outside)
+
+
+@pytest.mark.parametrize("make, needle", [("missing", "no such directory"), ("empty", "no results.zarr")])
+def test_plot_of_what_is_not_a_results_directory_exits_2_as_an_error_of_the_argument(tmp_path, capsys, make, needle):
+    d = tmp_path / "nothing"
+    if make == "empty":
+        d.mkdir()
+    assert cli.main(["plot", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("uavwind: error: ") and needle in err and "config" not in err and len(err.strip().splitlines()) == 1

@@ -302,3 +302,13 @@ def test_readme_documents_every_config_key():
             if not re.search(rf"`{re.escape(key)}`|{re.escape(section)}\.{re.escape(key)}\b", text):
                 missing.append(f"{section}.{key}")
     assert not missing, f"README.md does not document: {missing}"
+
+
+@pytest.mark.parametrize("flag", ["--dry-run", "--quiet"])
+def test_a_vector_key_as_an_axis_exits_2_before_anything_is_written(tmp_path, capsys, flag):
+    out = tmp_path / "out"
+    rc = cli.main(["sweep", str(CONFIGS / "shear.toml"), "--out", str(out), flag,
+                   "--set", "sweep.axes.wind.linear.velocity_fts=[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "wind.linear.velocity_fts" in err and "not an axis" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()

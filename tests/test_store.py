@@ -130,6 +130,17 @@ def test_truncated_chunk_file_is_detected_and_recomputed(reference, tmp_path):
     assert_identical(open_sweep(out), reference[0])
 
 
+def test_a_truncated_chunk_is_named_when_the_directory_is_read(reference, tmp_path, capsys):
+    out = copy_of(reference, tmp_path)
+    damaged = out / SWEEP_STORE / "mean_power" / "0.1.0.0"
+    damaged.write_bytes(damaged.read_bytes()[:20])
+    with pytest.raises(errors.OutputError, match=r"chunk 1 \(results.zarr/mean_power/0.1.0.0\).*--resume"):
+        open_sweep(out)
+    assert main(["plot", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "chunk 1" in err and "--resume" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
 class _Crash(BaseException):
     """Stands for the process dying (not an error the sweep could handle)."""
 
@@ -320,7 +331,8 @@ def _tree(path) -> dict:
 def test_contents_tells_uavwind_files_from_the_users(tmp_path):
     d = tmp_path / "res"
     (d / SWEEP_STORE / "mean_power").mkdir(parents=True)
-    (d / SWEEP_STORE / "mean_power" / "0.0").write_text("x")
+    for f in (".zgroup", "mean_power/.zarray", "mean_power/0.0"):  # zarr's own files: a group and an array
+        (d / SWEEP_STORE / f).write_text("x")
     (d / "figures" / "mine").mkdir(parents=True)
     for f in ("summary.csv", "trajectory.npz", "figures/benefit.png", "figures/mine/plot.png", "notes.txt"):
         (d / f).write_text("x")
@@ -376,6 +388,32 @@ def test_overwrite_refuses_a_directory_holding_the_users_files_and_deletes_nothi
     assert main(["sweep", str(QUICK), "--out", str(out), "--overwrite", "--quiet"] + FAULT_SETS) == 2
     err = capsys.readouterr().err
     assert "notes.txt" in err and "figures/mine/" in err and "did not write" in err and len(err.strip().splitlines()) == 1
+    assert _tree(out) == before
+
+
+@pytest.mark.parametrize("mine", ["results.zarr/mine.txt", "results.zarr/mean_power/notes.txt", "results.zarr/sub/"])
+def test_overwrite_refuses_files_of_the_users_inside_the_dataset_and_deletes_nothing(reference, tmp_path, capsys, mine):
+    out = copy_of(reference, tmp_path)
+    target = out / mine
+    if mine.endswith("/"):
+        target.mkdir()
+        (target / "kept.txt").write_text("mine")
+    else:
+        target.write_text("mine")
+    before = _tree(out)
+    assert main(["sweep", str(QUICK), "--out", str(out), "--overwrite", "--quiet"] + FAULT_SETS) == 2
+    err = capsys.readouterr().err
+    assert mine in err and "did not write" in err and len(err.strip().splitlines()) == 1
+    assert _tree(out) == before
+
+
+@pytest.mark.parametrize("inside", ["results.zarr/sub", "sub", "figures/sub/deeper"])
+def test_a_sweep_inside_another_sweeps_directory_is_refused(reference, tmp_path, capsys, inside):
+    out = copy_of(reference, tmp_path)
+    before = _tree(out)
+    assert main(["sweep", str(QUICK), "--out", str(out / inside), "--quiet"] + FAULT_SETS) == 2
+    err = capsys.readouterr().err
+    assert f"is inside {out}" in err and "another sweep" in err and len(err.strip().splitlines()) == 1
     assert _tree(out) == before
 
 

@@ -498,3 +498,9 @@ def test_sweep_in_which_every_flight_went_nonfinite_keeps_what_it_computed(tmp_p
     assert "benefit_pct" in table and len(table.splitlines()) > 1
     for stem in ("benefit_vs_frequency", "benefit_vs_heading", "trajectory"):
         assert (out / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", stem
+
+
+def test_a_one_chunk_estimate_reads_in_the_singular():
+    est = api.estimate(QUICK, {**SMALL, "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [2e-2]})
+    text = est.describe()
+    assert "in 1 chunk" in text and "1 chunks" not in text and "1 values" not in text and "1 devices" not in text

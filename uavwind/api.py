@@ -15,6 +15,7 @@ import numpy as np
 from uavwind import config as config_mod
 from uavwind import runtime
 from uavwind.results.simulation import SimulationResult, fly
+from uavwind.settings import SEED_INDEX_MAX
 from uavwind.simulation.problem import Problem, normalize
 
 
@@ -42,8 +43,9 @@ def simulate(config, overrides: Mapping[str, Any] | None = None, *, seed_index: 
     Returns:
         ``SimulationResult``.
     """
-    if not isinstance(seed_index, (int, np.integer)) or isinstance(seed_index, bool) or seed_index < 0:
-        raise config_mod.ConfigError(f"seed_index {seed_index!r}: must be an integer >= 0 (a wind realization of the base seed)")
+    if not isinstance(seed_index, (int, np.integer)) or isinstance(seed_index, bool) or not 0 <= seed_index <= SEED_INDEX_MAX:
+        raise config_mod.ConfigError(f"seed_index {seed_index!r}: must be an integer >= 0, <= {SEED_INDEX_MAX} "
+                                     "(a wind realization of the base seed)")
     return fly(problem(config, overrides, **sections), int(seed_index), record)  # problem() sets the runtime up
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from uavwind import api
 from uavwind.config.files import CONFIG_DIR, parse_assignment
 from uavwind.errors import ConfigError, OptionError, OutputError
+from uavwind.settings import SEED_INDEX_MAX, SEED_MAX
 from uavwind.guidance import check
 from uavwind.results.simulation import json_safe
 from uavwind.montecarlo.backends import ChunkFailed
@@ -113,6 +114,8 @@ def _cmd_simulate(args):
 
     if args.plot:
         plots.check_figure_path(args.plot)  # a format matplotlib cannot write: refused before the flight
+    if not 0 <= args.seed_index <= SEED_INDEX_MAX:  # spelled as typed (the API says seed_index)
+        raise ConfigError(f"--seed-index {args.seed_index}: must be an integer >= 0, <= {SEED_INDEX_MAX}")
     result = api.simulate(args.config, _overrides(args.set), seed_index=args.seed_index, record=args.plot is not None)
     # The flight first: a figure that cannot be written never costs the computed result.
     print(result.to_json() if args.json else result.summary())
@@ -130,6 +133,8 @@ def _cmd_simulate(args):
 def _cmd_check_hessian(args):
     if args.samples < 1:
         raise ConfigError(f"--samples {args.samples}: must be an integer >= 1")
+    if not 0 <= args.seed <= SEED_MAX:
+        raise ConfigError(f"--seed {args.seed}: must be an integer >= 0, <= {SEED_MAX}")
     if not (args.tolerance > 0 and math.isfinite(args.tolerance)):
         raise ConfigError(f"--tolerance {args.tolerance:g}: must be a number > 0")
     prob = api.problem(args.config, {"simulation.dtype": "float64"})
@@ -177,16 +182,18 @@ def _cmd_sweep(args):
         figures=not args.no_figures), hint)
     n_bad = int((ds["nonfinite_steps"] > 0).sum())
     if not args.quiet:
+        from uavwind.montecarlo.cost import counted
         from uavwind.results.metrics import outside_envelope
 
         n_out = int(outside_envelope(ds).sum())
         n_done = len(json.loads(ds.attrs["computed_chunks"]))
-        where = f"on {ds.attrs['devices']} devices" if args.backend == "local" else "on Dask"
+        where = f"on {counted(ds.attrs['devices'], 'device')}" if args.backend == "local" else "on Dask"
+        files = "results.zarr, summary.csv" + ("" if args.no_figures else ", figures/")
         print(
-            f"{ds['mean_power'].size} trajectories ({n_done} of {ds.attrs['chunks']} chunks computed by this run),"
+            f"{ds['mean_power'].size} trajectories ({n_done} of {counted(ds.attrs['chunks'], 'chunk')} computed by this run),"
             f" {ds.attrs['wall_time_s']:.1f} s wall time in all runs {where} ({n_bad} non-finite, excluded by the paired rule;"
             f" {n_out} outside the flight envelope, counted per point in summary.csv);"
-            f" results in {out}/ (results.zarr, summary.csv, figures/)"
+            f" results in {out}/ ({files})"
         )
     if n_bad == ds["nonfinite_steps"].size:  # nothing to compare: a failed run, as a non-finite `simulate` is
         print(f"uavwind: every flight went non-finite, so there is no benefit to report; what was computed is in {out}/",
@@ -202,8 +209,8 @@ def _cmd_plot(args):
 
         paths = sweep_figures(args.results)
         store.record_outputs(args.results, paths)
-    except FileNotFoundError as e:
-        raise ConfigError(str(e)) from None
+    except FileNotFoundError as e:  # not a results directory: an error of the argument, not of a config
+        raise OutputError(str(e)) from None
     except OSError as e:  # figures/ cannot be created or written
         raise OutputError(f"{args.results}: cannot write the figures ({e.strerror or e})") from None
     for p in paths:

@@ -61,10 +61,16 @@ def number(doc, lo=None, hi=None, lo_open=False, hi_open=False, example="", **op
     return Key(check, doc, example, **options)
 
 
-def integer(doc, lo=None, example="", **options):
+# The PRNG's range: a base seed is a signed 64-bit integer (``jax.random.key``), a
+# realization's index an unsigned 32-bit one (``jax.random.fold_in``).
+SEED_MAX = 2**63 - 1
+SEED_INDEX_MAX = 2**32 - 1
+
+
+def integer(doc, lo=None, example="", hi=None, **options):
     def check(v):
-        if not isinstance(v, int) or isinstance(v, bool) or (lo is not None and v < lo):
-            return "an integer" + (f" >= {lo}" if lo is not None else "")
+        if not isinstance(v, int) or isinstance(v, bool) or (lo is not None and v < lo) or (hi is not None and v > hi):
+            return "an integer" + (f" >= {lo}" if lo is not None else "") + (f", <= {hi}" if hi is not None else "")
         return None
 
     return Key(check, doc, example, **options)

@@ -16,7 +16,7 @@ from uavwind.guidance import STRATEGIES
 from uavwind.model.dynamics import FLIGHT_MODELS
 from uavwind.model.sensors import SENSORS
 from uavwind.wind import WIND_MODELS
-from uavwind.settings import Key, choice, integer, is_number, names, number, vector
+from uavwind.settings import SEED_INDEX_MAX, SEED_MAX, Key, choice, integer, is_number, names, number, vector
 
 
 def strategy_list(doc, example=""):
@@ -104,6 +104,9 @@ def _axis_form_problem(v) -> str | None:
         return AXIS_FORMS
     if not isinstance(v, list) or not v:
         return AXIS_FORMS
+    if not all(isinstance(x, (int, float, str, bool)) for x in v):  # one coordinate value per point
+        return ("a list of numbers, strings or booleans (a vector or matrix key is not an axis: "
+                "run one sweep per value)")
     if len({json.dumps(x, sort_keys=True) for x in v}) != len(v):
         return "a list of distinct values"
     return None
@@ -213,7 +216,8 @@ CORE: dict[str, dict[str, Key]] = {
     "wind": {
         "model": names("wind field model, or a list of models whose fields are summed; the settings of each are in "
                        "[wind.MODEL]", _wind_models, example='["boundary_layer", "turbulence"]'),
-        "seed": integer("base seed of the random wind parameters (realization i uses (seed, i))", 0, example="0", default=0),
+        "seed": integer("base seed of the random wind parameters (realization i uses (seed, i))", 0, example="0", default=0,
+                        hi=SEED_MAX),
     },
     "sensors": {
         "model": choice("what the strategy measures; its settings are in [sensors.MODEL]", _sensors,
@@ -222,7 +226,8 @@ CORE: dict[str, dict[str, Key]] = {
     "sweep": {
         "strategies": strategy_list("strategies to evaluate; must include 'reference'", example='["reference", "airspeed", "airspeed+heading"]'),
         "headings_deg": heading_grid("initial headings [deg], distinct, in [0, 360): a list, or {start, stop, step} with stop excluded", example="{start = 0, stop = 360, step = 5}"),
-        "seeds": integer("number of wind realizations (seed indices 0 .. seeds-1 of the base seed)", 1, example="8"),
+        "seeds": integer("number of wind realizations (seed indices 0 .. seeds-1 of the base seed)", 1, example="8",
+                         hi=SEED_INDEX_MAX + 1),
         "axes": axes_table(
             'grid axes: {"section.key" = values}, values a list, {min, max, count, include} (log-spaced) or {start, stop, step}',
             example='{"wind.sinusoidal.frequency_rad_per_ft" = {min = 1e-4, max = 1e-1, count = 24, include = [0.05]}}',

@@ -92,7 +92,7 @@ class Estimate:
         lines = list(self.notes)
         lines.append(
             f"work: {self.flights:,} flights ({grid}) x {self.steps_per_flight:,} steps = "
-            f"{_sci(self.trajectory_steps)} trajectory-steps in {self.chunks} chunks"
+            f"{_sci(self.trajectory_steps)} trajectory-steps in {counted(self.chunks, 'chunk')}"
             + ("" if self.chunks_to_run == self.chunks else f", {self.chunks_to_run} of them left to compute")
         )
         if not self.chunks_to_run:
@@ -109,10 +109,15 @@ class Estimate:
 
 def _count(n: int, name: str) -> str:
     if "." in name:  # a dotted config key as dimension
-        return f"{n} values of {name}"
+        return f"{counted(n, 'value')} of {name}"
     if n == 1:
         return f"1 {name}"
     return f"{n} {name[:-1]}ies" if name.endswith("y") and name[-2:-1] not in "aeiou" else f"{n} {name}s"
+
+
+def counted(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural unless one: "1 chunk", "4 chunks"."""
+    return f"{n:,} {noun}" + ("" if n == 1 else "s")
 
 
 def _sci(x: float) -> str:
@@ -250,11 +255,11 @@ def estimate(plan, *, devices: int, done=(), manifest: dict | None = None, notes
     elif mine is not None:
         rate, compile_s, rough = float(mine["rate"]), float(mine["compile_s"]), False
         source = (f"measured by an earlier sweep on this machine ({mine.get('config')}, {mine.get('date')}, "
-                  f"{devices} devices, {dtype}, chunks of {mine['chunk_flights']} flights, {wind}), recorded in {record_path()}")
+                  f"{counted(devices, 'device')}, {dtype}, chunks of {mine['chunk_flights']} flights, {wind}), recorded in {record_path()}")
     else:
         rate, compile_s, rough = DEFAULT_RATE_PER_DEVICE * devices, DEFAULT_COMPILE_S, True
         source = (f"no sweep with chunks near {chunk_flights} flights in this wind ({wind}) measured on this machine "
-                  f"yet ({devices} devices, {dtype}), so a default of "
+                  f"yet ({counted(devices, 'device')}, {dtype}), so a default of "
                   f"{_sci(DEFAULT_RATE_PER_DEVICE)} trajectory-steps/s per device and {DEFAULT_COMPILE_S:.0f} s compile")
     return Estimate(
         sizes=tuple(zip(plan.dims, plan.shape)), flights=plan.trajectories, steps_per_flight=steps,
@@ -280,7 +285,7 @@ def _from_manifest(manifest, chunk_steps) -> tuple[float, float, str] | None:
     if not listed or wall <= 0:
         return None
     rate = sum(chunk_steps[i] for i in listed) / wall
-    return rate, 0.0, (f"measured by this directory's earlier runs ({len(listed)} chunks in {duration(wall)}, "
+    return rate, 0.0, (f"measured by this directory's earlier runs ({counted(len(listed), 'chunk')} in {duration(wall)}, "
                        "their compile included)")
 
 
@@ -294,5 +299,5 @@ def _axis_notes(plan) -> tuple:
             named = repr(models[0]) if len(models) == 1 else " + ".join(models)
             why = f" (the wind model is {named})" if a.key.startswith("wind.") and not a.key.startswith(own) else ""
             out.append(f"note: [sweep] axis {a.key} changes no parameter of this config{why}: "
-                       f"its {len(a.values)} values fly the same flights")
+                       f"its {counted(len(a.values), 'value')} fly the same flights")
     return tuple(out)

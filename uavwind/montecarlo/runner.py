@@ -111,7 +111,8 @@ class Progress:
                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
             self.bar.set_postfix_str("compiling, then the first chunk")
         elif self.mode == "lines" and total:
-            print(f"compiling (the first of {total} chunks holds the compile)", file=sys.stderr, flush=True)
+            print("compiling (the first chunk holds the compile)" if total == 1 else
+                  f"compiling (the first of {total} chunks holds the compile)", file=sys.stderr, flush=True)
 
     def eta(self) -> float | None:
         """Seconds left, from the chunks after the first; ``None`` while not known."""

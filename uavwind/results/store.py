@@ -81,13 +81,40 @@ def _outputs(path: Path) -> set[str]:
     return {o for o in outputs if isinstance(o, str)} if isinstance(outputs, list) else set()
 
 
+# What zarr (format 2) writes into the dataset's directory: the group's metadata files, and
+# one directory per array holding its metadata and chunk files named by block index.
+_ZARR_GROUP_FILES = {".zgroup", ".zattrs", ".zmetadata"}
+_ZARR_ARRAY_FILES = {".zarray", ".zattrs"}
+_ZARR_CHUNK = re.compile(r"\d+(\.\d+)*")
+
+
+def _zarr_foreign(store: Path, prefix: str) -> list[str]:
+    """The relative paths in the dataset directory ``store`` that zarr did not write."""
+    foreign = []
+    for child in sorted(store.iterdir()):
+        rel = prefix + child.name
+        if child.is_symlink() or not child.is_dir():
+            if child.is_symlink() or child.name not in _ZARR_GROUP_FILES:
+                foreign.append(rel)
+            continue
+        names = {c.name: c for c in child.iterdir()}
+        if ".zarray" not in names:
+            foreign.append(rel + "/")  # not an array: another sweep's directory, say
+            continue
+        foreign += [f"{rel}/{n}" + ("/" if c.is_dir() else "") for n, c in sorted(names.items())
+                    if c.is_symlink() or not c.is_file() or not (n in _ZARR_ARRAY_FILES or _ZARR_CHUNK.fullmatch(n))]
+    return foreign
+
+
 def contents(path: Path) -> tuple[list[Path], list[str]]:
     """What uavwind wrote in the results directory ``path``, and everything else.
 
     Returns:
         ``(owned, foreign)``: the entries to delete on overwrite (``OWN_NAMES`` and the
         manifest's ``outputs``, a directory whole when all it holds is uavwind's), and the
-        relative paths of every other file or directory ("notes.txt", "figures/mine/").
+        relative paths of every other file or directory ("notes.txt", "figures/mine/",
+        "results.zarr/mine.txt": the dataset's directory is uavwind's only where it holds
+        nothing but zarr's own files).
     """
     outputs = _outputs(path)
 
@@ -96,7 +123,10 @@ def contents(path: Path) -> tuple[list[Path], list[str]]:
         for child in sorted(directory.iterdir()):
             rel = prefix + child.name
             is_dir = child.is_dir() and not child.is_symlink()
-            if (not prefix and child.name in OWN_NAMES) or rel in outputs:
+            if not prefix and child.name == SWEEP_STORE and is_dir:
+                inside = _zarr_foreign(child, rel + "/")
+                owned, foreign = (owned, foreign + inside) if inside else (owned + [child], foreign)
+            elif (not prefix and child.name in OWN_NAMES) or rel in outputs:
                 owned.append(child)
             elif is_dir and any(o.startswith(rel + "/") for o in outputs):
                 sub_owned, sub_foreign = walk(child, rel + "/")
@@ -299,6 +329,11 @@ def prepare(out, plan, *, overwrite: bool = False, resume: bool = False) -> Path
     path = Path(out)
     if overwrite and resume:
         raise OutputError("--overwrite and --resume: choose one (overwrite discards the finished chunks)")
+    # Not inside another sweep's directory: its --overwrite would delete this one.
+    for parent in path.absolute().parents:
+        if (parent / MANIFEST).is_file():
+            raise OutputError(f"{path}: is inside {parent}, the results directory of another sweep; "
+                              "choose an --out outside it")
     if resume and not path.exists():
         raise OutputError(f"{path}: --resume, but there is no such directory; check the path, or drop --resume to start a sweep")
     if path.exists():
@@ -403,13 +438,7 @@ def open_store(path: Path, plan, template, *, resume: bool) -> Store:
             if files is None:
                 continue
             expected = set(store.chunk_files(chunk))
-            try:
-                intact = set(files) == expected and all(
-                    (store.zarr_path / f).is_file() and _sha256(store.zarr_path / f) == h for f, h in files.items()
-                )
-            except OSError as e:
-                raise OutputError(f"{path}: cannot read chunk {chunk.index} to verify it ({e.strerror or e})") from None
-            if intact:
+            if set(files) == expected and not _damaged_files(path, chunk.index, files):
                 valid[str(chunk.index)] = files
             else:
                 store.recomputed.append(chunk.index)
@@ -474,6 +503,16 @@ def mask_unfinished(ds, manifest: dict | None):
     return ds
 
 
+def _damaged_files(directory: Path, index, files: dict) -> list[str]:
+    """The files of chunk ``index`` (``{file: sha256}`` as its manifest lists them) that are
+    missing or differ from their checksum."""
+    zarr_path = Path(directory) / SWEEP_STORE
+    try:
+        return [f for f, h in files.items() if not (zarr_path / f).is_file() or _sha256(zarr_path / f) != h]
+    except OSError as e:
+        raise OutputError(f"{directory}: cannot read chunk {index} to verify it ({e.strerror or e})") from None
+
+
 def open_sweep(directory):
     """The sweep dataset of a results directory (loaded into memory), with its attributes.
 
@@ -482,8 +521,16 @@ def open_sweep(directory):
     """
 
     path = Path(directory) / SWEEP_STORE
+    if not Path(directory).is_dir():
+        raise FileNotFoundError(f"{directory}: no such directory")
     if not path.exists():
         raise FileNotFoundError(f"{directory}: no {SWEEP_STORE}; is this a uavwind sweep results directory?")
     manifest = read_manifest(directory)  # first: see mask_unfinished
+    if manifest is not None:  # a damaged chunk is named, not left to the decompressor's error
+        damaged = {int(i): bad for i, files in manifest["chunks"].items() if (bad := _damaged_files(directory, i, files))}
+        if damaged:
+            shown = "; ".join(f"chunk {i} ({', '.join(f'{SWEEP_STORE}/{f}' for f in bad[:3])})" for i, bad in sorted(damaged.items()))
+            raise OutputError(f"{directory}: damaged or truncated files fail their checksum: {shown}; "
+                              "`uavwind sweep CONFIG --out DIR --resume` recomputes those chunks")
     with xr.open_zarr(path, consolidated=False) as ds:
         return mask_unfinished(ds.load(), manifest)
