@@ -213,3 +213,39 @@ def test_level_strategies_ignore_the_3d_settings(sim):
 ])
 def test_bad_3d_settings_exit_2(override, key, capsys):
     assert_refused(CONFIGS / "scaneagle.toml", override, key, capsys)
+
+
+def test_a_glider_flight_reports_its_energy_height_rate_not_a_power_comparison(sim):
+    r = sim(GLIDER, {"simulation.duration_s": 40.0, "wind.boundary_layer.shear_per_s": 0.0})
+    assert r.unpowered and r.mean_power == 0.0
+    text = r.summary()
+    assert "unpowered" in text and "against the no-wind trim power" not in text and "energy-height rate" in text
+    assert "energy_rate_fts=" in repr(r) and "mean_power=" not in repr(r)
+    powered = sim("nowind.toml", {"simulation.duration_s": 40.0})
+    assert not powered.unpowered and "against the no-wind trim power" in powered.summary()
+
+
+def test_a_glider_sweeps_mean_power_benefits_are_empty_and_its_figure_says_why():
+    """Whatever the flights' numbers (a fake flight source: nothing is flown), the mean-power
+    benefit of an unpowered aircraft is missing against both references, the energy-corrected
+    one is not, and the figure's mean-power panel says why."""
+    from helpers import fake_chunk
+    from uavwind import config
+    from uavwind.montecarlo import grid
+    from uavwind.results import dataset, metrics, plots
+
+    plan = grid.plan(config.load(GLIDER, {"sweep.seeds": 2, "sweep.headings_deg": [0.0, 90.0],
+                                          "sweep.axes.wind.boundary_layer.shear_per_s": [0.02, 0.06]}))
+    ds = dataset.sweep_template(plan)
+    for chunk in plan.chunks:
+        region = dataset.chunk_region(plan, chunk)
+        for name, values in fake_chunk(plan, chunk).items():
+            ds[name][tuple(region[d] for d in plan.dims)] = values
+    assert ds.attrs["unpowered"] == 1
+    table = metrics.summary_table(ds)
+    power, corrected = table[table.measure == "mean_power"], table[table.measure == "energy_corrected_power"]
+    assert set(power.reference) == {"in_wind", "no_wind"} and power.benefit_pct.isna().all()
+    assert corrected.benefit_pct.notna().all()
+    fig = plots.benefit_plot(ds)
+    notes = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert any("unpowered" in n and "energy-height rate" in n for n in notes)

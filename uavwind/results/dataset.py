@@ -41,12 +41,14 @@ def sweep_coords(plan) -> dict:
 
 
 def sweep_attrs(plan) -> dict:
-    """The dataset's attributes: the resolved config, versions, dtype, trim power, chunks."""
+    """The dataset's attributes: the resolved config, versions, dtype, trim power, whether the
+    aircraft is unpowered, chunks."""
     return {
         "config": json.dumps(plan.config.to_dict()),
         "versions": json.dumps(versions()),
         "dtype": str(plan.problem.dtype),
         "trim_power": float(trim_power(plan.problem.model.aircraft)),
+        "unpowered": int(plan.problem.components.unpowered),
         "chunks": len(plan.chunks),
         "exclusion_rule": "a non-finite trajectory is dropped from its heading average and so is its paired reference",
     }

@@ -19,6 +19,8 @@ Every result carries CF ``long_name`` and ``units`` attributes saying which quan
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import xarray as xr
@@ -47,10 +49,27 @@ def heading_average(ds: xr.Dataset, measure: str = "mean_power") -> xr.DataArray
                       power.attrs.get("units"))
 
 
+UNPOWERED = ("undefined for an unpowered aircraft (its power is zero throughout; its measure is "
+             "the energy-height rate energy_rate_fts)")
+
+
+def unpowered(ds: xr.Dataset) -> bool:
+    """Whether the sweep's aircraft has no power authority (power_min = power_max, a glider)."""
+    if "unpowered" in ds.attrs:
+        return bool(ds.attrs["unpowered"])
+    if "config" not in ds.attrs:  # built by hand: no aircraft to ask
+        return False
+    aircraft = json.loads(ds.attrs["config"])["aircraft"]  # a dataset written before the attribute
+    return aircraft["power_max"] == aircraft["power_min"]
+
+
 def benefit(ds: xr.Dataset, measure: str = "mean_power", reference: str = "in_wind") -> xr.DataArray:
     """Per-seed benefit B_i (a fraction, units "1") of every strategy; ``reference`` is a
-    key of ``REFERENCES`` (in_wind or no_wind)."""
+    key of ``REFERENCES`` (in_wind or no_wind).  Missing (NaN) for the mean power of an
+    unpowered aircraft: 0 against 0 in wind, and a fictitious 100 % against the trim power."""
     avg = heading_average(ds, measure)
+    if measure == "mean_power" and unpowered(ds):
+        return _described(xr.full_like(avg, np.nan), f"benefit of mean_power: {UNPOWERED}", "1")
     if reference == "in_wind":
         # The reference's own average, over the headings paired with each strategy.
         ref_power = ds[measure].sel(strategy="reference")

@@ -43,6 +43,7 @@ def _finite_range(values):
 
 # The note of a benefit panel without a finite value.
 NO_BENEFIT = "no finite benefit: every flight here went non-finite or is not computed"
+NO_POWER = "no benefit of the mean power: " + metrics.UNPOWERED.replace(" (", "\n(").replace("; ", ";\n")
 
 
 def _no_data_note(ax, what=NO_BENEFIT):
@@ -209,7 +210,7 @@ _DODGED = " (strategies set slightly apart along x)"
 def mean_limits(means, margin: float = 0.1) -> tuple[float, float]:
     """y-limits that show every finite mean and zero, widened by ``margin`` of their span on
     each side; intervals do not widen them (with few seeds one would flatten every curve)."""
-    v = np.asarray(means, dtype=float).ravel()
+    v = np.concatenate([np.ravel(np.asarray(m, dtype=float)) for m in means])  # the panels' arrays may differ in shape
     v = v[np.isfinite(v)]
     lo, hi = (min(v.min(), 0.0), max(v.max(), 0.0)) if v.size else (0.0, 0.0)
     span = hi - lo if hi > lo else 1.0  # all zero (or nothing finite): +- a margin around 0
@@ -284,8 +285,8 @@ def benefit_plot(ds):
                     clipped |= _intervals(ax, dodged(x, i, len(names), not categorical and _log_scale(x)), r, name, i, ylim)
             ax.axhline(0, color="k", lw=0.6)
             empty = not np.isfinite(st["mean"].sel(strategy=names).values).any()
-            if empty:  # every flight non-finite (or not computed yet): say so, and give the axis its range
-                _no_data_note(ax)
+            if empty:  # every flight non-finite (or not computed yet), or no power: say so, and give the axis its range
+                _no_data_note(ax, NO_POWER if measure == "mean_power" and metrics.unpowered(ds) else NO_BENEFIT)
                 if x_dim is not None and ds.sizes[x_dim] > 1 and not categorical:
                     ax.set_xlim(np.min(ds[x_dim].values), np.max(ds[x_dim].values))
             if x_dim is None:

@@ -60,6 +60,13 @@ class SimulationResult:
         """True when every step stayed finite."""
         return self.health["nonfinite_steps"] == 0
 
+    @property
+    def unpowered(self) -> bool:
+        """True for an aircraft without power authority (power_min = power_max, a glider):
+        its mean power is zero, and the energy-height rate is its measure."""
+        a = self.config["aircraft"]
+        return a["power_max"] == a["power_min"]
+
     def to_dict(self) -> dict:
         d = {
             "mean_power": self.mean_power,
@@ -85,8 +92,10 @@ class SimulationResult:
         flag = "valid" if self.valid else f"non-finite ({h['nonfinite_steps']} steps)"
         flag += ", OUTSIDE THE ENVELOPE" if h["outside_envelope"] else ""
         limits = sum(frac > 0 for kind in ("bound", "rate") for frac in h[f"{kind}_fraction"].values())
-        power = ", ".join(f"{name}={'None' if v is None else f'{v:.6g}'}" for name, v in
-                          (("mean_power", self.mean_power), ("energy_corrected_power", self.energy_corrected_power)))
+        shown = (("energy_rate_fts", self.energy_rate_fts), ("energy_corrected_power", self.energy_corrected_power)) \
+            if self.unpowered else (("mean_power", self.mean_power), ("energy_corrected_power", self.energy_corrected_power))
+        power = ", ".join(f"{name}={'None' if v is None else f'{v:.6g}'}" for name, v in shown)
+        power += " (unpowered: no mean power)" if self.unpowered else ""
         return (f"<SimulationResult {cfg['guidance']['strategy']!r} in {wind_name(cfg)!r} wind: {power}, "
                 f"{flag}, limits active: {limits}>")
 
@@ -102,6 +111,8 @@ class SimulationResult:
             lines.append(
                 f"NON-FINITE STATE in {h['nonfinite_steps']} steps: no mean power is reported"
             )
+        elif self.unpowered:  # zero power throughout: a comparison with the trim power means nothing
+            lines.append("unpowered: no mean power (zero throughout); the measure is the energy-height rate")
         else:
             rel = (self.mean_power - self.trim_power) / self.trim_power
             lines.append(
