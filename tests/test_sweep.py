@@ -504,3 +504,20 @@ def test_a_one_chunk_estimate_reads_in_the_singular():
     est = api.estimate(QUICK, {**SMALL, "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [2e-2]})
     text = est.describe()
     assert "in 1 chunk" in text and "1 chunks" not in text and "1 values" not in text and "1 devices" not in text
+
+
+@pytest.mark.parametrize("config, overrides, relative", [
+    ("quick.toml", {}, 1.0),
+    ("turbulence.toml", {}, 35.6),  # 256 modes: 35.6x the sinusoid per step (benchmarks/README.md, issue #16)
+    ("turbulence.toml", {"wind.turbulence.modes": 64}, 1 + 34.6 / 4),
+    # a sum: each term's query beyond the step (the boundary layer's is negligible)
+    ("turbulence.toml", {"wind.model": ["boundary_layer", "turbulence"]}, 35.6),
+])
+def test_the_rough_estimate_scales_with_the_winds_cost_per_step(monkeypatch, config, overrides, relative):
+    from uavwind.montecarlo import cost
+
+    monkeypatch.setattr(cost, "lookup", lambda *a, **k: None)  # nothing measured on this machine
+    est = api.estimate(CONFIGS / config, overrides)
+    devices = len(executor.devices())
+    assert est.rough and est.rate == pytest.approx(cost.DEFAULT_RATE_PER_DEVICE * devices / relative, rel=1e-9)
+    assert ("this wind's cost per step" in est.source) == (relative != 1.0)

@@ -257,10 +257,13 @@ def estimate(plan, *, devices: int, done=(), manifest: dict | None = None, notes
         source = (f"measured by an earlier sweep on this machine ({mine.get('config')}, {mine.get('date')}, "
                   f"{counted(devices, 'device')}, {dtype}, chunks of {mine['chunk_flights']} flights, {wind}), recorded in {record_path()}")
     else:
-        rate, compile_s, rough = DEFAULT_RATE_PER_DEVICE * devices, DEFAULT_COMPILE_S, True
+        relative = float(plan.problem.wind_model.step_cost(plan.problem.model.wind))
+        per_device = DEFAULT_RATE_PER_DEVICE / relative
+        rate, compile_s, rough = per_device * devices, DEFAULT_COMPILE_S, True
+        slower = f" ({DEFAULT_RATE_PER_DEVICE:.0e} in the sinusoid / {relative:.3g}, this wind's cost per step)" if relative != 1.0 else ""
         source = (f"no sweep with chunks near {chunk_flights} flights in this wind ({wind}) measured on this machine "
                   f"yet ({counted(devices, 'device')}, {dtype}), so a default of "
-                  f"{_sci(DEFAULT_RATE_PER_DEVICE)} trajectory-steps/s per device and {DEFAULT_COMPILE_S:.0f} s compile")
+                  f"{_sci(per_device)} trajectory-steps/s per device{slower} and {DEFAULT_COMPILE_S:.0f} s compile")
     return Estimate(
         sizes=tuple(zip(plan.dims, plan.shape)), flights=plan.trajectories, steps_per_flight=steps,
         chunks=len(plan.chunks), chunks_to_run=len(todo), steps_to_run=steps_to_run,

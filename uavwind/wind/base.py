@@ -84,6 +84,9 @@ class WindModel:
         reads: dotted keys of other sections that ``normalize`` and ``check`` read.
         notes: ``(spec, scales) -> [line]``: what a user should know of a normalized spec
             before flying it (printed with a sweep's cost estimate).
+        step_cost: ``spec -> float``: a flight's cost per step in this field relative to
+            one in the paper's sinusoid (measured, benchmarks/README.md), for the cost
+            estimate before any sweep in this field is measured.
     """
 
     name: str
@@ -94,6 +97,7 @@ class WindModel:
     check: Callable[[Mapping[str, Any]], list] = no_rules
     reads: tuple = ()
     notes: Callable[[Any, Any], list] = lambda spec, scales: []
+    step_cost: Callable[[Any], float] = lambda spec: 1.0
 
 
 WIND_MODELS: Registry[WindModel] = Registry("wind model")

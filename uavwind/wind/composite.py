@@ -41,4 +41,7 @@ def sum_of(models: tuple) -> WindModel:
     def notes(specs, scales):
         return [line for m, s in zip(models, specs) for line in m.notes(s, scales)]
 
-    return WindModel(" + ".join(m.name for m in models), realize, sample, normalize, notes=notes)
+    def step_cost(specs):  # each term's query beyond the flight's own step (cost 1)
+        return 1.0 + sum(m.step_cost(s) - 1.0 for m, s in zip(models, specs))
+
+    return WindModel(" + ".join(m.name for m in models), realize, sample, normalize, notes=notes, step_cost=step_cost)

@@ -331,4 +331,14 @@ def notes(spec: TurbulenceSpec, scales) -> list:
             "of it; a lower min_wavelength_ft resolves more (and steepens the gradients)"]
 
 
-TURBULENCE = register(WindModel(NAME, realize, sample, normalize, KEYS, check, reads=READS, notes=notes))
+# A 256-mode flight costs 35.6x a sinusoidal one per step (benchmarks/README.md, issue #16,
+# "Turbulence"): the query's cost grows with the modes, the rest of the step does not.
+COST_PER_MODE = (35.6 - 1.0) / 256
+
+
+def step_cost(spec) -> float:
+    return 1.0 + COST_PER_MODE * (spec.shell_edges.shape[0] - 1)
+
+
+TURBULENCE = register(WindModel(NAME, realize, sample, normalize, KEYS, check, reads=READS, notes=notes,
+                                step_cost=step_cost))
