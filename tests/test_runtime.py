@@ -202,3 +202,25 @@ def test_resume_under_other_device_and_thread_flags_is_accepted(one_chunk, tmp_p
     (out / store.MANIFEST).write_text(json.dumps(m))
     ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == []
+
+
+def test_a_program_loaded_from_the_compilation_cache_records_no_compile_time(tmp_path):
+    """Two processes sweep one small grid with one compilation cache: the first compiles
+    (its first chunk's extra time is the compile), the second loads the program, and its
+    record keeps the first's compile time rather than its own near-zero one."""
+    from uavwind.montecarlo import cost
+
+    env = {**os.environ, "UAVWIND_CACHE_DIR": str(tmp_path / "cache")}
+    sets = {"sweep.strategies": ["reference"], "sweep.headings_deg": [0.0],
+            "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-3, 2e-2], "sweep.seeds": 1,
+            "sweep.values_per_chunk": 1, "simulation.duration_s": 40.0}
+    cmd = [sys.executable, "-m", "uavwind", "sweep", str(QUICK), "--quiet", "--no-figures"] + sum((["--set", f"{k}={json.dumps(v)}"] for k, v in sets.items()), [])
+    entries = []
+    for run in ("cold", "warm"):
+        subprocess.run(cmd + ["--out", str(tmp_path / run)], env=env, check=True, capture_output=True, timeout=300)
+        record = json.loads((tmp_path / "cache" / cost.RECORD).read_text())
+        (entry,) = [e for key, es in record.items() for e in es]
+        entries.append(entry)
+    cold, warm = entries
+    assert cold["compile_s"] > 0.5  # a real compile (some seconds)
+    assert warm["compile_s"] == cold["compile_s"] and warm["date"] == cold["date"]

@@ -416,7 +416,9 @@ def test_sweep_prints_its_cost_before_the_first_compile_and_records_its_throughp
     assert "work: 16 flights" in err and err.index("work: 16 flights") < err.index("compiling") < err.index("COMPILE")
     # 2 chunks computed: the second measures the throughput, recorded per chunk size (8 flights).
     (entry,) = json_load(fresh_record)[cost.machine_key(len(executor.devices()), "float64")]
-    assert entry["chunk_flights"] == 8 and entry["rate"] > 0 and entry["compile_s"] >= 0
+    # Its programs were compiled already: its first chunk measured no compile, so the
+    # compile part is the default, not the near-zero time that chunk took beyond its flights.
+    assert entry["chunk_flights"] == 8 and entry["rate"] > 0 and entry["compile_s"] == cost.DEFAULT_COMPILE_S
     # The next estimate of a grid with comparable chunks starts from it.
     est = api.estimate(QUICK, SMALL)
     assert not est.rough and "measured by an earlier sweep" in est.source

@@ -176,7 +176,8 @@ def wind_class(plan) -> str:
     return f"{plan.problem.wind_model.name} wind, {size} parameters"
 
 
-def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: str, wind: str = "") -> None:
+def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: str, wind: str = "",
+           compiled: bool = True) -> None:
     """Remember a sweep's measured throughput for the next estimate on this machine.
 
     Args:
@@ -187,6 +188,9 @@ def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: 
             measurement of the same chunk size.
         config: the config it measured (for the message).
         wind: ``wind_class`` of its plan; an estimate uses only measurements of its own.
+        compiled: whether XLA compiled the first chunk's program; if it came from the
+            persistent cache (or this process had it), ``compile_s`` measures no compile,
+            and the measurement it replaces keeps its compile time (else the default).
 
     A failure to write is ignored: the record only improves an estimate.
     """
@@ -194,6 +198,10 @@ def record(key: str, rate: float, compile_s: float, chunk_flights: int, config: 
     if path is None:
         return
     data = _read_record()
+    if not compiled:
+        same = [e for e in data.get(key, []) if isinstance(e, dict) and _valid(e)
+                and (e.get("chunk_flights"), e.get("wind")) == (chunk_flights, wind)]
+        compile_s = float(same[-1]["compile_s"]) if same else DEFAULT_COMPILE_S
     entry = {"rate": rate, "compile_s": compile_s, "chunk_flights": chunk_flights, "config": config,
              "date": datetime.date.today().isoformat(), "wind": wind}
     # Entries without a "wind" field match no estimate (``lookup`` compares it): dropped.

@@ -53,6 +53,20 @@ _trajectories_jit = jax.jit(_trajectories, static_argnames=("leaf_ids", "compone
 _compile_lock = threading.Lock()
 _executables: dict = {}
 
+# Programs that XLA compiled in this process (one loaded from the persistent compilation
+# cache, or compiled already, is not counted): a first chunk's time measures the compile
+# only if it ran one.
+_retrievals = [0]
+cold_compiles = 0
+
+
+def _count_retrievals(event: str, duration: float, **kwargs) -> None:
+    if event == "/jax/compilation_cache/cache_retrieval_time_sec":
+        _retrievals[0] += 1
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_retrievals)
+
 
 def _executable(dynamic: tuple, static: tuple, device):
     """The compiled single-device program for ``dynamic`` (already on ``device``) and ``static``.
@@ -70,7 +84,10 @@ def _executable(dynamic: tuple, static: tuple, device):
         with _compile_lock:
             program = _executables.get(key)
             if program is None:
+                global cold_compiles
+                seen = _retrievals[0]
                 program = _executables[key] = _trajectories_jit.lower(*dynamic, *static).compile()
+                cold_compiles += _retrievals[0] == seen
     return program
 
 

@@ -228,6 +228,7 @@ def sweep(plan, options: RunOptions, source=None, overrides: Mapping[str, Any] |
         earlier = store.previous_wall_time_s if store is not None else 0.0
         todo = [c for c in plan.chunks if store is None or c.index not in store.done]
         computed = []
+        cold_before = executor.cold_compiles
         bar = Progress(len(todo), progress, chunk_s=est.chunk_seconds, rough=est.rough, compile_s=est.compile_s)
         if store is not None and store.recomputed and bar.mode != "quiet":
             print(f"chunks {store.recomputed} failed their checksum; recomputing them", file=sys.stderr)
@@ -250,7 +251,8 @@ def sweep(plan, options: RunOptions, source=None, overrides: Mapping[str, Any] |
         rate = bar.measured()
         if rate is not None and backend == "local":  # the next estimate on this machine starts from it
             cost.record(cost.machine_key(len(executor.devices(devices)), plan.config["simulation"]["dtype"]), *rate,
-                        chunk_flights=plan.chunk_flights, config=plan.config.source, wind=cost.wind_class(plan))
+                        chunk_flights=plan.chunk_flights, config=plan.config.source, wind=cost.wind_class(plan),
+                        compiled=executor.cold_compiles > cold_before)
         wall = earlier + time.time() - start  # every call on this directory, when resumed
         template.attrs.update({"wall_time_s": wall, "backend": backend, "computed_chunks": json.dumps(sorted(computed))})
         template.attrs["devices"] = len(executor.devices(devices)) if backend == "local" else "per worker"
