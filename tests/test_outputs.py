@@ -287,3 +287,25 @@ def test_a_categorical_axis_is_the_x_axis_in_the_configs_order():
         np.testing.assert_allclose(y, [0.2, 0.3, 0.4])
     finally:
         plt.close(fig)
+
+
+def test_the_readme_cites_files_of_the_repository_and_the_apis_own_signatures():
+    """What the README cites is in a clone (no ../shared), and the signatures it writes out
+    are the functions' own."""
+    import inspect
+    import re
+
+    from conftest import REPO
+
+    from uavwind import api
+
+    text = (REPO / "README.md").read_text()
+    assert "../" not in text
+    cited = set(re.findall(r"`((?:docs|configs|experiments|benchmarks|tests|uavwind)/[\w./-]+\.(?:md|toml|py))`", text))
+    assert "docs/NOTES.md" in cited
+    assert [c for c in sorted(cited) if not (REPO / c).exists()] == []
+    for fn in (api.sweep, api.simulate):
+        params = [(p.name if p.kind is not p.VAR_KEYWORD else f"**{p.name}") for p in inspect.signature(fn).parameters.values()]
+        documented = re.search(rf"`{fn.__name__}\(([^`]*)\)`", text).group(1)
+        names = [re.sub(r"=.*", "", part.strip()) for part in documented.replace("\n", " ").split(",") if part.strip() != "*"]
+        assert names == params, fn.__name__

@@ -277,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=_cmd_plot)
 
     b = sub.add_parser("bench", help="throughput against the NumPy and autodiff baselines (benchmarks/README.md)")
-    b.add_argument("--quick", action="store_true", help="a small workload (about a minute)")
+    b.add_argument("--quick", action="store_true", help="a small workload (minutes: its compiles dominate)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=_cmd_bench)
 
