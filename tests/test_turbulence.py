@@ -464,3 +464,32 @@ def test_turbulence_sweep_equals_single_flights_and_is_invariant_to_the_device_c
     other = api.sweep(CONFIGS / "turbulence.toml", SMALL, progress="quiet", devices=1)
     for name in ("mean_power", "energy_corrected_power", "final_heading_deg"):
         np.testing.assert_array_equal(other[name].values, ds[name].values)
+
+
+def test_modes_beyond_the_memory_available_exit_2_before_anything_is_allocated(monkeypatch, capsys):
+    """A flight holds about 195 bytes per mode (measured): with 1 GiB available, 10 million
+    modes (1.8 GiB) are refused at validation, naming the most that fit."""
+    from uavwind import cli, runtime
+
+    monkeypatch.setattr(runtime, "memory_bytes", lambda: 2**30)
+    args = ["simulate", str(CONFIGS / "turbulence.toml"), "--set", "wind.turbulence.modes=10000000"]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert "modes" in err and f"at most {2**30 // 195:,} on this machine" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("overrides", [
+    {"sweep.seeds": 100_000_000},  # the issue's 400-million-flight chunks
+    {"wind.turbulence.modes": 4096, "sweep.seeds": 200},  # 0.8 MB per flight
+])
+def test_a_chunk_beyond_the_memory_available_is_refused_by_the_dry_run_and_the_run(monkeypatch, capsys, tmp_path, overrides):
+    from uavwind import cli, runtime
+
+    monkeypatch.setattr(runtime, "memory_bytes", lambda: 2**30)
+    sets = sum((["--set", f"{k}={v}"] for k, v in overrides.items()), [])
+    for flag in ("--dry-run", "--quiet"):
+        out = tmp_path / flag.strip("-")
+        assert cli.main(["sweep", str(CONFIGS / "turbulence.toml"), "--out", str(out), flag] + sets) == 2
+        err = capsys.readouterr().err
+        assert "GiB of memory" in err and "values_per_chunk" in err and len(err.strip().splitlines()) == 1
+        assert not out.exists()

@@ -240,6 +240,19 @@ def _unchanged(settings: RuntimeSettings, devices: int | None) -> RuntimeSetting
     return settings
 
 
+def memory_bytes() -> int:
+    """The memory a flight or a chunk may take [bytes]: what the kernel counts as available
+    now (``MemAvailable``: free memory and what it can reclaim), else the physical memory."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
 def versions() -> dict[str, str]:
     """Versions of the packages a result depends on."""
 

@@ -29,6 +29,7 @@ import jax
 import numpy as np
 
 from uavwind import runtime
+from uavwind.errors import ConfigError
 from uavwind.config.validation import component_names
 
 # Rough defaults, for a machine with no recorded sweep: the order of one device's
@@ -113,6 +114,28 @@ def _count(n: int, name: str) -> str:
     if n == 1:
         return f"1 {name}"
     return f"{n} {name[:-1]}ies" if name.endswith("y") and name[-2:-1] not in "aeiou" else f"{n} {name}s"
+
+
+# The memory a flight holds in a chunk besides its wind field's (its carries and outputs and
+# its share of the results): a 100,000-flight chunk of quick.toml peaked 449 MB above a
+# 200-flight one (measured, benchmarks/README.md).
+FLIGHT_BYTES = 4.5e3
+
+
+def chunk_bytes(plan) -> float:
+    """The memory one chunk of ``plan`` needs while it flies [bytes] (all devices together)."""
+    prob = plan.problem
+    return plan.chunk_flights * (FLIGHT_BYTES + float(prob.wind_model.flight_bytes(prob.model.wind)))
+
+
+def check_memory(plan) -> None:
+    """Refuse a plan whose chunk cannot fit in this machine's memory (before anything runs)."""
+    need, have = chunk_bytes(plan), runtime.memory_bytes()
+    if need > have:
+        raise ConfigError(
+            f"{plan.config.source}: a chunk of {plan.chunk_flights:,} flights needs about {need / 2**30:.3g} GiB of memory, "
+            f"more than the {have / 2**30:.3g} GiB this machine has available; a chunk flies every strategy, seed and heading at "
+            f"[sweep] values_per_chunk values of the last axis: lower those (or the wind's modes)")
 
 
 def counted(n: int, noun: str) -> str:

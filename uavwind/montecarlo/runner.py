@@ -160,6 +160,7 @@ def estimate(plan, options: RunOptions, source=None, overrides: Mapping[str, Any
     """What ``sweep(plan, options)`` would compute and how long it should take; nothing is
     compiled, simulated or written (with ``resume``, the directory is read and checked)."""
     options.check()  # the checks of a real sweep: a dry run never passes what the run refuses
+    cost.check_memory(plan)
     if options.resume:  # the checks of a real resume (read only): its manifest must be of this config
         store_mod.prepare(options.out, plan, resume=True)
     return _estimate(plan, source, dict(overrides or {}), options.out if options.resume else None, options.devices)
@@ -207,6 +208,7 @@ def sweep(plan, options: RunOptions, source=None, overrides: Mapping[str, Any] |
     """
     overrides = dict(overrides or {})
     options.check()
+    cost.check_memory(plan)
     out, resume, progress, devices, backend = options.out, options.resume, options.progress, options.devices, options.backend
     backend_context = backends.get(backend)
     backend_options = {k: v for k, v in {"scheduler": options.scheduler, "workers": options.workers}.items() if v is not None}

@@ -87,6 +87,8 @@ class WindModel:
         step_cost: ``spec -> float``: a flight's cost per step in this field relative to
             one in the paper's sinusoid (measured, benchmarks/README.md), for the cost
             estimate before any sweep in this field is measured.
+        flight_bytes: ``spec -> float``: the memory a flight holds for this field [bytes]
+            (its realization and the query's temporaries), for the memory check of a chunk.
     """
 
     name: str
@@ -98,6 +100,7 @@ class WindModel:
     reads: tuple = ()
     notes: Callable[[Any, Any], list] = lambda spec, scales: []
     step_cost: Callable[[Any], float] = lambda spec: 1.0
+    flight_bytes: Callable[[Any], float] = lambda spec: 0.0
 
 
 WIND_MODELS: Registry[WindModel] = Registry("wind model")

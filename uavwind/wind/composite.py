@@ -44,4 +44,8 @@ def sum_of(models: tuple) -> WindModel:
     def step_cost(specs):  # each term's query beyond the flight's own step (cost 1)
         return 1.0 + sum(m.step_cost(s) - 1.0 for m, s in zip(models, specs))
 
-    return WindModel(" + ".join(m.name for m in models), realize, sample, normalize, notes=notes, step_cost=step_cost)
+    def flight_bytes(specs):
+        return sum(m.flight_bytes(s) for m, s in zip(models, specs))
+
+    return WindModel(" + ".join(m.name for m in models), realize, sample, normalize, notes=notes, step_cost=step_cost,
+                     flight_bytes=flight_bytes)

@@ -61,6 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind.numerics import dot, matvec
+from uavwind import runtime
 from uavwind.settings import boolean, choice, integer, number, number_or
 from uavwind.trig import sincos
 from uavwind.wind.base import PHASE_READS, WindModel, WindSample, horizontal_unit, phase_limit, register, stream
@@ -286,6 +287,12 @@ def check(table) -> list:
         problems.append(("min_wavelength_ft", table["min_wavelength_ft"],
                          f"at least {shortest:.3g} ft for a {table['simulation.duration_s']:g} s flight (the phases of "
                          "shorter waves leave the range of the polynomial sine, |phase| < 2^19 pi)"))
+    if table["modes"] * BYTES_PER_MODE > runtime.memory_bytes():
+        most = int(runtime.memory_bytes() // BYTES_PER_MODE)
+        problems.append(("modes", table["modes"],
+                         f"at most {most:,} on this machine: a flight holds about {BYTES_PER_MODE} bytes per mode "
+                         f"({table['modes'] * BYTES_PER_MODE / 2**30:.3g} GiB), and this machine has "
+                         f"{runtime.memory_bytes() / 2**30:.3g} GiB available"))
     uses_standard = _STANDARD in (table["sigma_fts"], table["length_scale_ft"])
     if uses_standard and table["altitude_ft"] == _ATMOSPHERE and table[ALTITUDE_KEY] < MIN_ALTITUDE_FT:
         problems.append(("altitude_ft", _ATMOSPHERE,
@@ -331,6 +338,10 @@ def notes(spec: TurbulenceSpec, scales) -> list:
             "of it; a lower min_wavelength_ft resolves more (and steepens the gradients)"]
 
 
+# A flight's memory per mode: a single flight of 800,000 modes peaked 117 MB above one of
+# 200,000 (the realization and the query's temporaries; measured, benchmarks/README.md).
+BYTES_PER_MODE = 195
+
 # A 256-mode flight costs 35.6x a sinusoidal one per step (benchmarks/README.md, issue #16,
 # "Turbulence"): the query's cost grows with the modes, the rest of the step does not.
 COST_PER_MODE = (35.6 - 1.0) / 256
@@ -340,5 +351,9 @@ def step_cost(spec) -> float:
     return 1.0 + COST_PER_MODE * (spec.shell_edges.shape[0] - 1)
 
 
+def flight_bytes(spec) -> float:
+    return BYTES_PER_MODE * (spec.shell_edges.shape[0] - 1)
+
+
 TURBULENCE = register(WindModel(NAME, realize, sample, normalize, KEYS, check, reads=READS, notes=notes,
-                                step_cost=step_cost))
+                                step_cost=step_cost, flight_bytes=flight_bytes))
