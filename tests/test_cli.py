@@ -262,3 +262,23 @@ def test_plot_of_what_is_not_a_results_directory_exits_2_as_an_error_of_the_argu
     assert cli.main(["plot", str(d)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("uavwind: error: ") and needle in err and "config" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_numpy_scalars_from_python_are_their_plain_values():
+    import numpy as np
+
+    import uavwind
+
+    cfg = uavwind.load(CONFIGS / "quick.toml", {"sweep.seeds": np.int64(3), "simulation.duration_s": np.float64(40.0),
+                                                "sweep.headings_deg": np.array([0.0, 90.0])})
+    assert cfg["sweep"]["seeds"] == 3 and type(cfg["sweep"]["seeds"]) is int
+    assert cfg["sweep"]["headings_deg"] == [0.0, 90.0] and type(cfg["simulation"]["duration_s"]) is float
+
+
+def test_a_directory_as_the_plot_file_and_an_empty_out_exit_2_writing_nothing(tmp_path, capsys):
+    before = sorted(tmp_path.iterdir())
+    assert cli.main(["simulate", str(CONFIGS / "nowind.toml"), "--plot", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "is a directory" in err and len(err.strip().splitlines()) == 1 and sorted(tmp_path.iterdir()) == before
+    assert cli.main(["sweep", str(CONFIGS / "quick.toml"), "--out", "", "--dry-run"]) == 2
+    assert "--out ''" in capsys.readouterr().err

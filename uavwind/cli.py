@@ -161,6 +161,8 @@ def _cmd_check_hessian(args):
 
 
 def _cmd_sweep(args):
+    if args.out == "":
+        raise ConfigError("--out '': must name a directory (without --out: results/CONFIG_STEM)")
     out = args.out or str(Path("results") / Path(args.config).stem)
     if args.dry_run:
         print(api.estimate(args.config, _overrides(args.set), out=out, resume=args.resume, devices=args.devices).describe())

@@ -12,6 +12,9 @@ import copy
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
+
+import numpy as np
+
 from uavwind.config.files import _flatten_sections, _read, _resolve_extends
 from uavwind.config.schema import AXES_PREFIX, CORE, _MOVED, _all_keys_text, COMPONENTS, schema
 from uavwind.errors import ConfigError
@@ -129,6 +132,7 @@ class Config:
         data = self.to_dict()
         sch = schema()
         for dotted, value in flat.items():
+            value = _plain(value)
             if dotted.startswith(AXES_PREFIX):
                 # One sweep axis: "sweep.axes.SECTION.KEY" (its place in the axis order kept).
                 data["sweep"] = {**data["sweep"], "axes": {**data["sweep"]["axes"], dotted[len(AXES_PREFIX):]: value}}
@@ -140,6 +144,20 @@ class Config:
                 raise ConfigError(f"{self.source}: --set {dotted}: no such key; {where}")
             data.setdefault(sec, {})[key] = value
         return validate(data, self.source)
+
+
+def _plain(value):
+    """A NumPy scalar or array from Python as the plain Python value TOML would give
+    (``np.int64(40)`` is 40, as ``np.float64`` already is a float)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
 
 
 def validate(raw: Mapping[str, Any], source: str = "<dict>") -> Config:

@@ -27,6 +27,8 @@ def check_figure_path(path: str | Path) -> None:
     names (no suffix: matplotlib's default, PNG)."""
 
 
+    if Path(path).is_dir():  # matplotlib would write PATH.png beside it
+        raise ConfigError(f"--plot {path}: is a directory; name the figure's file (e.g. {Path(path) / 'trajectory.png'})")
     formats = FigureCanvasAgg.get_supported_filetypes()
     suffix = Path(path).suffix.lstrip(".").lower()
     if suffix and suffix not in formats:
