@@ -224,3 +224,11 @@ def test_a_program_loaded_from_the_compilation_cache_records_no_compile_time(tmp
     cold, warm = entries
     assert cold["compile_s"] > 0.5  # a real compile (some seconds)
     assert warm["compile_s"] == cold["compile_s"] and warm["date"] == cold["date"]
+
+
+def test_jax_platforms_without_the_cpu_exits_2_with_one_line(tmp_path):
+    env = {**os.environ, "JAX_PLATFORMS": "cuda", "UAVWIND_CACHE_DIR": ""}
+    r = subprocess.run([sys.executable, "-m", "uavwind", "simulate", str(CONFIGS / "nowind.toml")], env=env,
+                       capture_output=True, text=True, timeout=120)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "JAX_PLATFORMS='cuda'" in lines[0] and "Traceback" not in r.stderr

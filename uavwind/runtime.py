@@ -213,7 +213,12 @@ def _first_setup(devices: int | None) -> RuntimeSettings:
         flags = env_flags.strip()  # taken as what XLA read at the start: it cannot be read back
     else:
         os.environ["XLA_FLAGS"] = flags
-        started = len(jax.devices("cpu"))  # XLA reads XLA_FLAGS here
+        try:
+            started = len(jax.devices("cpu"))  # XLA reads XLA_FLAGS here
+        except (RuntimeError, AssertionError) as e:  # e.g. JAX_PLATFORMS names a platform this machine lacks
+            platforms = os.environ.get("JAX_PLATFORMS", "")
+            raise SetupError(f"JAX could not start its CPU backend (JAX_PLATFORMS={platforms!r}: {str(e).strip() or type(e).__name__}); "
+                             "uavwind needs the CPU platform: unset JAX_PLATFORMS, or include cpu in it") from None
         if started != count:  # e.g. jax_num_cpu_devices set beforehand
             raise SetupError(f"JAX started with {started} CPU devices under XLA_FLAGS='{flags}', not {count}; "
                              "is jax_num_cpu_devices set?")
