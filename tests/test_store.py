@@ -124,6 +124,8 @@ def test_truncated_chunk_file_is_detected_and_recomputed(reference, tmp_path):
     damaged = out / SWEEP_STORE / "mean_power" / "0.1.0.0"
     data = damaged.read_bytes()
     damaged.write_bytes(data[: len(data) // 2])
+    # The estimate counts it as work to do (it said "nothing left to compute", then computed it).
+    assert api.estimate(QUICK, FAULT, out=out, resume=True).chunks_to_run == 1
     ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == [1]
     assert_identical(ds, reference[0])

@@ -191,7 +191,7 @@ def _estimate(plan, config, overrides: Mapping, resume_dir, devices, backend: st
     if backend != "local":
         notes.append(f"note: the time is estimated for {n_devices} local devices; the Dask workers' speed is not known here")
     manifest = store_mod.read_manifest(resume_dir) if resume_dir is not None and Path(resume_dir).is_dir() else None
-    done = {int(i) for i in manifest["chunks"]} if manifest else set()
+    done = store_mod.intact_chunks(resume_dir, manifest) if manifest else set()  # a damaged chunk is to compute
     return cost.estimate(plan, devices=n_devices, done=done, manifest=manifest, notes=notes)
 
 

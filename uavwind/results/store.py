@@ -503,6 +503,12 @@ def mask_unfinished(ds, manifest: dict | None):
     return ds
 
 
+def intact_chunks(directory, manifest: dict) -> set[int]:
+    """The chunks ``manifest`` lists whose files all match their checksums (what a resume
+    of ``directory`` keeps; the others it computes again)."""
+    return {int(i) for i, files in manifest["chunks"].items() if not _damaged_files(Path(directory), i, files)}
+
+
 def _damaged_files(directory: Path, index, files: dict) -> list[str]:
     """The files of chunk ``index`` (``{file: sha256}`` as its manifest lists them) that are
     missing or differ from their checksum."""
