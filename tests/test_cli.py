@@ -282,3 +282,10 @@ def test_a_directory_as_the_plot_file_and_an_empty_out_exit_2_writing_nothing(tm
     assert "is a directory" in err and len(err.strip().splitlines()) == 1 and sorted(tmp_path.iterdir()) == before
     assert cli.main(["sweep", str(CONFIGS / "quick.toml"), "--out", "", "--dry-run"]) == 2
     assert "--out ''" in capsys.readouterr().err
+
+
+def test_help_is_plain_text(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    out = capsys.readouterr().out
+    assert "``" not in out and "simulate" in out and "check-hessian" in out

@@ -241,7 +241,9 @@ def _default_config():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="uavwind", description=__doc__.splitlines()[0])
+    p = _Parser(prog="uavwind", description="Real-time wind-energy guidance strategies for UAVs, evaluated by Monte Carlo "
+                "simulation: fly one closed loop (simulate), sweep strategies over a grid (sweep), redraw a sweep's "
+                "figures (plot), time the production path (bench), check the analytic Hessian (check-hessian).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("simulate", help="fly one closed loop and report its mean power and health")
     s.add_argument("config", help="TOML config file")
