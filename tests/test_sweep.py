@@ -523,3 +523,13 @@ def test_the_rough_estimate_scales_with_the_winds_cost_per_step(monkeypatch, con
     devices = len(executor.devices())
     assert est.rough and est.rate == pytest.approx(cost.DEFAULT_RATE_PER_DEVICE * devices / relative, rel=1e-9)
     assert ("this wind's cost per step" in est.source) == (relative != 1.0)
+
+
+def test_the_bars_elapsed_time_moves_while_the_first_chunk_compiles(capsys):
+    import time
+
+    bar = runner.Progress(2, "bar")
+    time.sleep(2.5)  # no chunk finishes: a compile
+    err = capsys.readouterr().err  # before close(), which draws the bar a last time anyway
+    bar.close()
+    assert "compiling" in err and "00:02" in err  # redrawn each second, not only when a chunk ends

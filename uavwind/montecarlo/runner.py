@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,9 +111,16 @@ class Progress:
             self.bar = tqdm(total=total, unit="chunk", desc="sweep", file=sys.stderr,
                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
             self.bar.set_postfix_str("compiling, then the first chunk")
+            # The elapsed time moves while nothing finishes (a compile can take a minute).
+            self._closed = threading.Event()
+            threading.Thread(target=self._tick, name="uavwind-progress", daemon=True).start()
         elif self.mode == "lines" and total:
             print("compiling (the first chunk holds the compile)" if total == 1 else
                   f"compiling (the first of {total} chunks holds the compile)", file=sys.stderr, flush=True)
+
+    def _tick(self, every_s: float = 1.0):
+        while not self._closed.wait(every_s):
+            self.bar.refresh()
 
     def eta(self) -> float | None:
         """Seconds left, from the chunks after the first; ``None`` while not known."""
@@ -153,6 +161,7 @@ class Progress:
 
     def close(self):
         if self.bar is not None:
+            self._closed.set()
             self.bar.close()
 
 
