@@ -312,3 +312,15 @@ def test_a_vector_key_as_an_axis_exits_2_before_anything_is_written(tmp_path, ca
     err = capsys.readouterr().err
     assert rc == 2 and "wind.linear.velocity_fts" in err and "not an axis" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_a_maximum_airspeed_below_the_minimum_power_speed_exits_2(capsys):
+    """V_max = 30 ft/s is below the default aircraft's V_ref (NOTES 2, from the closed form
+    here): refused, with V_ref in the message (it flew at 215 ft/s, power 0, "-100 %")."""
+    from conftest import WEIGHT_LB, WING_AREA_FT2, closed_form_v_ref, isa_density_si
+
+    altitude = load(CONFIGS / "nowind.toml")["atmosphere"]["altitude_ft"]
+    rho_bar = isa_density_si(altitude) * WING_AREA_FT2 * 30.0**2 / (2 * WEIGHT_LB)  # NOTES 1 with V_n = 30 ft/s
+    v_ref_fts = closed_form_v_ref(rho_bar) * 30.0
+    rc, out, err = _run_cli(capsys, CONFIGS / "nowind.toml", "--set", "aircraft.v_max_fts=30")
+    assert rc == 2 and out == "" and "v_max_fts" in err and f"V_ref = {v_ref_fts:.1f} ft/s" in err

@@ -9,6 +9,7 @@ and what is allowed, before any computation.
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -19,6 +20,7 @@ from uavwind.config.files import _flatten_sections, _read, _resolve_extends
 from uavwind.config.schema import AXES_PREFIX, CORE, _MOVED, _all_keys_text, COMPONENTS, schema
 from uavwind.errors import ConfigError
 from uavwind.guidance import STRATEGIES
+from uavwind.model.normalization import isa_density
 
 
 def flown_strategies(data: Mapping[str, Mapping[str, Any]]) -> list[str]:
@@ -68,6 +70,14 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
         problems.append(("aircraft", "power_min", a["power_min"], f"at most power_max = {a['power_max']}"))
     if a["cl_max"] <= 0:
         problems.append(("aircraft", "cl_max", a["cl_max"], "> 0"))
+    # The minimum-power speed sqrt(2 W / (rho S)) (K / (3 C_D0))^(1/4) (NOTES 2: V_ref) must be
+    # below V_max: every strategy's reference flies it, and V_max bounds the airspeed.
+    rho = isa_density(float(data["atmosphere"]["altitude_ft"]))
+    v_ref_fts = math.sqrt(2.0 * a["weight_lb"] / (rho * a["wing_area_ft2"])) * (a["k"] / (3.0 * a["cd0"])) ** 0.25
+    if a["cd0"] > 0 and a["k"] > 0 and a["v_max_fts"] <= v_ref_fts:
+        problems.append(("aircraft", "v_max_fts", a["v_max_fts"],
+                         f"above the minimum-power speed V_ref = {v_ref_fts:.1f} ft/s of this aircraft at "
+                         f"{data['atmosphere']['altitude_ft']:g} ft, which the reference flies"))
 
     def multiple(x, unit):
         r = x / unit
