@@ -87,3 +87,19 @@ def fake_sample_flight(prob, seed_index=0, record=False):
     trajectory = {n: np.cos(t / 30.0 + i) for i, n in enumerate(TRAJECTORY_NAMES)}
     trajectory["time_s"] = t
     return SimpleNamespace(trajectory=trajectory, config=prob.config.to_dict(), mean_power=1.0)
+
+
+def fake_dataset(config_path, overrides: dict):
+    """The sweep dataset of ``config_path`` with ``overrides``, filled from ``fake_chunk``
+    (nothing is compiled or flown): for tests of what is computed from a dataset."""
+    from uavwind import config
+    from uavwind.montecarlo import grid
+    from uavwind.results import dataset
+
+    plan = grid.plan(config.load(config_path, overrides))
+    ds = dataset.sweep_template(plan)
+    for chunk in plan.chunks:
+        region = dataset.chunk_region(plan, chunk)
+        for name, values in fake_chunk(plan, chunk).items():
+            ds[name][tuple(region[d] for d in plan.dims)] = values
+    return ds

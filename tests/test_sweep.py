@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import xarray as xr
 from conftest import CONFIGS
-from helpers import assert_identical
+from helpers import assert_identical, fake_dataset
 
 from uavwind import api, config, open_sweep
 from uavwind.cli import main
@@ -533,3 +533,14 @@ def test_the_bars_elapsed_time_moves_while_the_first_chunk_compiles(capsys):
     err = capsys.readouterr().err  # before close(), which draws the bar a last time anyway
     bar.close()
     assert "compiling" in err and "00:02" in err  # redrawn each second, not only when a chunk ends
+
+
+def test_categories_are_not_joined_and_two_values_decades_apart_are_on_a_log_axis():
+    from uavwind.results import plots
+
+    small = {"sweep.seeds": 2, "sweep.headings_deg": [0.0, 180.0], "sweep.strategies": ["reference", "airspeed+heading"]}
+    fig = plots.benefit_plot(fake_dataset(CONFIGS / "turbulence.toml", {**small, "sweep.axes": {"wind.turbulence.intensity": ["light", "severe"]}}))
+    drawn = [c.lines[0] for ax in fig.axes for c in ax.containers]  # each strategy's means (errorbar's data line)
+    assert drawn and all(line.get_linestyle() == "None" for line in drawn)  # markers and bars, no line between categories
+    fig = plots.benefit_plot(fake_dataset(QUICK, {**small, "sweep.axes.wind.sinusoidal.frequency_rad_per_ft": [1e-3, 1e-1]}))
+    assert {ax.get_xscale() for ax in fig.axes} == {"log"}

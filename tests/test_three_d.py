@@ -229,18 +229,11 @@ def test_a_glider_sweeps_mean_power_benefits_are_empty_and_its_figure_says_why()
     """Whatever the flights' numbers (a fake flight source: nothing is flown), the mean-power
     benefit of an unpowered aircraft is missing against both references, the energy-corrected
     one is not, and the figure's mean-power panel says why."""
-    from helpers import fake_chunk
-    from uavwind import config
-    from uavwind.montecarlo import grid
-    from uavwind.results import dataset, metrics, plots
+    from helpers import fake_dataset
+    from uavwind.results import metrics, plots
 
-    plan = grid.plan(config.load(GLIDER, {"sweep.seeds": 2, "sweep.headings_deg": [0.0, 90.0],
-                                          "sweep.axes.wind.boundary_layer.shear_per_s": [0.02, 0.06]}))
-    ds = dataset.sweep_template(plan)
-    for chunk in plan.chunks:
-        region = dataset.chunk_region(plan, chunk)
-        for name, values in fake_chunk(plan, chunk).items():
-            ds[name][tuple(region[d] for d in plan.dims)] = values
+    ds = fake_dataset(GLIDER, {"sweep.seeds": 2, "sweep.headings_deg": [0.0, 90.0],
+                               "sweep.axes.wind.boundary_layer.shear_per_s": [0.02, 0.06]})
     assert ds.attrs["unpowered"] == 1
     table = metrics.summary_table(ds)
     power, corrected = table[table.measure == "mean_power"], table[table.measure == "energy_corrected_power"]

@@ -185,7 +185,7 @@ def _label(ds, dim) -> str:
 
 def _log_scale(values) -> bool:
     values = np.asarray(values, dtype=float)
-    return values.size > 2 and np.all(values > 0) and values.max() / values.min() >= 100
+    return values.size >= 2 and np.all(values > 0) and values.max() / values.min() >= 100  # two decades or more
 
 
 def _config(ds) -> dict:
@@ -231,11 +231,12 @@ def dodged(x, i: int, n: int, log: bool, width: float = 0.4) -> np.ndarray:
     return 10 ** u if log else u
 
 
-def _intervals(ax, x, st, name, i, ylim) -> bool:
-    """One strategy's means (markers joined by its line) with 95 % intervals as error bars,
-    and a triangle on the axis edge where an interval runs off it.  ``st``: percent values
+def _intervals(ax, x, st, name, i, ylim, joined: bool = True) -> bool:
+    """One strategy's means (markers joined by its line, or apart when ``joined`` is false:
+    categories, between which nothing lies) with 95 % intervals as error bars, and a
+    triangle on the axis edge where an interval runs off it.  ``st``: percent values
     ``mean``, ``ci_low``, ``ci_high`` along x.  Returns whether any interval was clipped."""
-    style = _style(name, i)
+    style = _style(name, i) if joined else {**_style(name, i), "ls": "none"}
     mean, low, high = (np.asarray(st[k], dtype=float) for k in ("mean", "ci_low", "ci_high"))
     bars = ax.errorbar(x, mean, yerr=[mean - low, high - mean], label=name, lw=1.6, ms=5, capsize=3,
                        elinewidth=0.9, **style)
@@ -284,7 +285,8 @@ def benefit_plot(ds):
                     r = r.expand_dims("strategy")
                     clipped |= _intervals(ax, x[i:i + 1], r, name, i, ylim)
                 else:
-                    clipped |= _intervals(ax, dodged(x, i, len(names), not categorical and _log_scale(x)), r, name, i, ylim)
+                    clipped |= _intervals(ax, dodged(x, i, len(names), not categorical and _log_scale(x)), r, name, i, ylim,
+                                          joined=not categorical)
             ax.axhline(0, color="k", lw=0.6)
             empty = not np.isfinite(st["mean"].sel(strategy=names).values).any()
             if empty:  # every flight non-finite (or not computed yet), or no power: say so, and give the axis its range
