@@ -9,7 +9,6 @@ and what is allowed, before any computation.
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -20,7 +19,8 @@ from uavwind.config.files import _flatten_sections, _read, _resolve_extends
 from uavwind.config.schema import AXES_PREFIX, CORE, _MOVED, _all_keys_text, COMPONENTS, schema
 from uavwind.errors import ConfigError
 from uavwind.guidance import STRATEGIES
-from uavwind.model.normalization import isa_density
+from uavwind.model.aircraft import min_power_speed
+from uavwind.model.normalization import Scales, isa_density
 
 
 def flown_strategies(data: Mapping[str, Mapping[str, Any]]) -> list[str]:
@@ -72,9 +72,10 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
         problems.append(("aircraft", "cl_max", a["cl_max"], "> 0"))
     # The minimum-power speed sqrt(2 W / (rho S)) (K / (3 C_D0))^(1/4) (NOTES 2: V_ref) must be
     # below V_max: every strategy's reference flies it, and V_max bounds the airspeed.
-    rho = isa_density(float(data["atmosphere"]["altitude_ft"]))
-    v_ref_fts = math.sqrt(2.0 * a["weight_lb"] / (rho * a["wing_area_ft2"])) * (a["k"] / (3.0 * a["cd0"])) ** 0.25
-    if a["cd0"] > 0 and a["k"] > 0 and a["v_max_fts"] <= v_ref_fts:
+    scales = Scales(speed_fts=float(a["v_max_fts"]), weight_lb=float(a["weight_lb"]))
+    rho_bar = scales.density(isa_density(float(data["atmosphere"]["altitude_ft"])), a["wing_area_ft2"])
+    v_ref_fts = scales.to_fts(min_power_speed(rho_bar, a["cd0"], a["k"]))
+    if a["v_max_fts"] <= v_ref_fts:
         problems.append(("aircraft", "v_max_fts", a["v_max_fts"],
                          f"above the minimum-power speed V_ref = {v_ref_fts:.1f} ft/s of this aircraft at "
                          f"{data['atmosphere']['altitude_ft']:g} ft, which the reference flies"))

@@ -67,6 +67,16 @@ def level_power(aircraft: Aircraft, airspeed):
     return airspeed * drag(aircraft, airspeed, level_lift_coefficient(aircraft, airspeed))
 
 
+def min_power_speed(rho_bar, cd0, k):
+    """The unconstrained minimizer (K / (3 rho_bar^2 C_D0))^(1/4) of ``level_power`` (normalized)."""
+    return (k / (3.0 * rho_bar**2 * cd0)) ** 0.25
+
+
+def unpowered(table) -> bool:
+    """Whether an ``[aircraft]`` table has no power authority (power_min = power_max, a glider)."""
+    return table["power_max"] == table["power_min"]
+
+
 def v_ref(aircraft: Aircraft):
     """The no-wind minimum-power airspeed on [V_min, V_max] (NOTES section 2).
 
@@ -74,7 +84,7 @@ def v_ref(aircraft: Aircraft):
     clipping it to the speed bounds gives the constrained minimizer, since the power is
     convex in V for V > 0.
     """
-    unconstrained = (aircraft.k / (3.0 * aircraft.rho_bar**2 * aircraft.cd0)) ** 0.25
+    unconstrained = min_power_speed(aircraft.rho_bar, aircraft.cd0, aircraft.k)
     return jnp.clip(unconstrained, v_min(aircraft), aircraft.v_max)
 
 

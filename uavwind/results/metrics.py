@@ -26,6 +26,8 @@ import pandas as pd
 import xarray as xr
 from scipy import stats
 
+from uavwind.model.aircraft import unpowered as has_no_power
+
 MEASURES = ("mean_power", "energy_corrected_power")
 # reference -> what the benefit is measured against.
 REFERENCES = {"in_wind": "the reference strategy in the same wind", "no_wind": "the no-wind trim power"}
@@ -59,8 +61,7 @@ def unpowered(ds: xr.Dataset) -> bool:
         return bool(ds.attrs["unpowered"])
     if "config" not in ds.attrs:  # built by hand: no aircraft to ask
         return False
-    aircraft = json.loads(ds.attrs["config"])["aircraft"]  # a dataset written before the attribute
-    return aircraft["power_max"] == aircraft["power_min"]
+    return has_no_power(json.loads(ds.attrs["config"])["aircraft"])  # a dataset written before the attribute
 
 
 def benefit(ds: xr.Dataset, measure: str = "mean_power", reference: str = "in_wind") -> xr.DataArray:

@@ -15,6 +15,7 @@ import jax
 
 from uavwind.config.validation import component_names
 from uavwind.model.aircraft import trim_power
+from uavwind.model.aircraft import unpowered as has_no_power
 from uavwind.results.variables import CONTROL_NAMES, GUIDANCE_EVENT_NAMES
 from uavwind.runtime import versions
 from uavwind.simulation.flight import run_compiled
@@ -64,8 +65,7 @@ class SimulationResult:
     def unpowered(self) -> bool:
         """True for an aircraft without power authority (power_min = power_max, a glider):
         its mean power is zero, and the energy-height rate is its measure."""
-        a = self.config["aircraft"]
-        return a["power_max"] == a["power_min"]
+        return has_no_power(self.config["aircraft"])
 
     def to_dict(self) -> dict:
         d = {

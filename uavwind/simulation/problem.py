@@ -18,7 +18,7 @@ from uavwind import guidance, wind
 from uavwind.config.validation import Config, component_names, component_table, flown_strategies
 from uavwind.guidance.base import GuidanceParams
 from uavwind.model import sensors
-from uavwind.model.aircraft import Aircraft, reference_flight_path, v_ref
+from uavwind.model.aircraft import Aircraft, reference_flight_path, unpowered, v_ref
 from uavwind.model.dynamics import FlightState
 from uavwind.model.normalization import Scales, isa_density
 from uavwind.model.tracking import TrackingGains
@@ -125,7 +125,7 @@ def normalize(cfg: Config) -> Problem:
         updates=int(round(sim["duration_s"] / gd["update_s"])),
     )
     components = Components(wind_model, strategies[gd["strategy"]], sensor_model, sim["flight"],
-                            unpowered=a["power_max"] == a["power_min"])
+                            unpowered=unpowered(a))
     return Problem(model, schedule, components, dtype, scales, int(cfg["wind"]["seed"]), cfg, strategies)
 
 
