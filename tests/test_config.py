@@ -176,6 +176,35 @@ def test_bad_set_exits_2(capsys, assignment, needles):
         assert needle in err, f"{needle!r} not in {err!r}"
 
 
+@pytest.mark.parametrize(
+    "assignment, start",
+    [
+        # The value came from --set: the message quotes the option, not the file.
+        ("simulation.dt_s=-1", "--set simulation.dt_s=-1 (on "),
+        # A rule between keys broken by an override: the file's key, with the option named.
+        ("simulation.dt_s=0.03", "nowind.toml with --set simulation.dt_s=0.03: [guidance] update_s = 4.0"),
+    ],
+)
+def test_a_bad_value_from_set_is_reported_as_the_option(capsys, assignment, start):
+    rc, _, err = _run_cli(capsys, CONFIGS / "nowind.toml", "--set", assignment)
+    assert rc == 2 and start in err.splitlines()[0], err
+
+
+def test_python_overrides_are_reported_as_written_not_as_set():
+    with pytest.raises(ConfigError) as e:
+        config.load(CONFIGS / "nowind.toml", {"simulation.dt_s": -1})
+    assert "overrides['simulation.dt_s'] = -1 (on " in str(e.value) and "--set" not in str(e.value)
+    with pytest.raises(ConfigError) as e:
+        config.load(CONFIGS / "nowind.toml", simulation={"dt_s": 0.03})
+    assert "with simulation={'dt_s': 0.03}: [guidance] update_s" in str(e.value)
+    with pytest.raises(ConfigError) as e:
+        config.load(CONFIGS / "nowind.toml", {"simulation.bogus": 1})
+    assert "overrides['simulation.bogus'] = 1: no such key" in str(e.value) and "--set" not in str(e.value)
+    with pytest.raises(ConfigError) as e:  # a value the file holds is the file's
+        config.load({"extends": "nowind.toml", "simulation": {"dt_s": -1.0}}, {"simulation.duration_s": 40})
+    assert str(e.value).startswith("<dict>: [simulation] dt_s = -1.0")  # checked before the overrides apply
+
+
 def test_bad_config_through_installed_entry_point(tmp_path):
     """The one subprocess test: ``python -m uavwind`` exits with status 2 and one message."""
     path = _write(tmp_path, "bad.toml", "[aircraft]\nweight_lb = -1.0\n")

@@ -18,7 +18,7 @@ import warnings
 from pathlib import Path
 
 from uavwind import api
-from uavwind.config.files import CONFIG_DIR, parse_assignment
+from uavwind.config.files import CONFIG_DIR, parse_assignments
 from uavwind.errors import ConfigError, OptionError, OutputError
 from uavwind.settings import SEED_INDEX_MAX, SEED_MAX
 from uavwind.guidance import check
@@ -34,7 +34,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _overrides(pairs):
-    return dict(parse_assignment(p) for p in pairs or [])
+    return parse_assignments(pairs)
 
 
 INTERRUPTED = 130  # the shell's status of a process ended by SIGINT (128 + 2)

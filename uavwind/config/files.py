@@ -103,6 +103,25 @@ def _read_raw(path: Path) -> dict:
         return {}
 
 
+class Overrides(dict):
+    """``{"section.key": value}`` with the way each was written (``labels``: dotted key ->
+    ``"--set simulation.dt_s=0.03"``), so that a message about one quotes what the user wrote."""
+
+    def __init__(self, pairs=(), labels: Mapping[str, str] | None = None):
+        super().__init__(pairs)
+        self.labels = dict(labels or {})
+
+
+def parse_assignments(texts) -> Overrides:
+    """The ``--set`` options of a command line (``parse_assignment`` each; a later one wins)."""
+    out = Overrides()
+    for text in texts or ():
+        key, value = parse_assignment(text)
+        out[key] = value
+        out.labels[key] = f"--set {text.strip()}"
+    return out
+
+
 def parse_assignment(text: str) -> tuple[str, Any]:
     """``"section.key=value"`` -> ``("section.key", value)``; the value is read as TOML,
     and as a bare string where it is not valid TOML (``strategy=exact``)."""

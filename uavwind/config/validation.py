@@ -9,13 +9,13 @@ and what is allowed, before any computation.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from uavwind.config.files import _flatten_sections, _read, _resolve_extends
+from uavwind.config.files import Overrides, _flatten_sections, _read, _resolve_extends
 from uavwind.config.schema import AXES_PREFIX, CORE, _MOVED, _all_keys_text, COMPONENTS, schema
 from uavwind.errors import ConfigError
 from uavwind.guidance import STRATEGIES
@@ -111,6 +111,15 @@ def _check_relations(data: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, s
     return problems
 
 
+def _where(source: str, origins: Mapping[tuple[str, str], str], section: str, key: str) -> str:
+    """Where the value of ``[section] key`` came from, to begin a message: the override that
+    set it (``--set simulation.dt_s=-1 (on configs/quick.toml)``), else the config file, with
+    the overrides applied to it (``configs/quick.toml with --set simulation.dt_s=0.03``)."""
+    if (section, key) in origins:
+        return f"{origins[section, key]} (on {source})"
+    return f"{source} with {', '.join(dict.fromkeys(origins.values()))}" if origins else source
+
+
 @dataclass(frozen=True)
 class Config:
     """A resolved, validated configuration.
@@ -118,13 +127,22 @@ class Config:
     Attributes:
         data: ``{section: {key: value}}`` with every schema key present (dimensional units).
         source: where it came from (a path, or ``"<dict>"``), for messages and results.
+        origins: ``{(section, key): override}`` of the keys an override set, spelled as the
+            caller wrote it (``--set simulation.dt_s=0.03``, ``overrides["simulation.dt_s"]
+            = 0.03``, ``simulation={"dt_s": 0.03}``), for messages (``where``).
     """
 
     data: Mapping[str, Mapping[str, Any]]
     source: str = "<dict>"
+    origins: Mapping[tuple[str, str], str] = field(default_factory=dict, compare=False)
 
     def __getitem__(self, section: str) -> Mapping[str, Any]:
         return self.data[section]
+
+    def where(self, section: str, key: str) -> str:
+        """The start of a message about ``[section] key``: the override that set it, or the
+        config file (with the overrides applied to it)."""
+        return _where(self.source, self.origins, section, key)
 
     def to_dict(self) -> dict:
         """A plain nested dict (deep copy), e.g. to store with results."""
@@ -132,29 +150,38 @@ class Config:
 
     def replace(self, overrides: Mapping[str, Any] | None = None, **sections) -> "Config":
         """A new validated config with ``overrides`` ({"section.key": value}) and/or
-        ``section={key: value}`` keyword tables applied."""
-        flat = dict(overrides or {})
+        ``section={key: value}`` keyword tables applied.  Messages quote an override as the
+        caller spelled it (``Overrides.labels``, e.g. ``--set`` options)."""
+        labels = overrides.labels if isinstance(overrides, Overrides) else {}
+        flat, spelled = {}, {}
+        for dotted, value in (overrides or {}).items():
+            flat[dotted] = value
+            spelled[dotted] = labels.get(dotted) or f"overrides[{dotted!r}] = {value!r}"
         for sec, table in sections.items():
-            sec = sec.replace("__", ".")
+            name = sec.replace("__", ".")
             if not isinstance(table, Mapping):
-                raise ConfigError(f"{self.source}: override for section [{sec}] must be a table of key = value, got {table!r}")
+                raise ConfigError(f"{self.source}: override for section [{name}] must be a table of key = value, got {table!r}")
             for k, v in table.items():
-                flat[f"{sec}.{k}"] = v
+                flat[f"{name}.{k}"] = v
+                spelled[f"{name}.{k}"] = f"{sec}={{{k!r}: {v!r}}}"
         data = self.to_dict()
+        origins = dict(self.origins)
         sch = schema()
         for dotted, value in flat.items():
             value = _plain(value)
             if dotted.startswith(AXES_PREFIX):
                 # One sweep axis: "sweep.axes.SECTION.KEY" (its place in the axis order kept).
                 data["sweep"] = {**data["sweep"], "axes": {**data["sweep"]["axes"], dotted[len(AXES_PREFIX):]: value}}
+                origins["sweep", "axes"] = spelled[dotted]
                 continue
             sec, _, key = dotted.rpartition(".")
             if sec not in sch or key not in sch[sec]:
                 moved = _MOVED.get((sec, key))
                 where = f"it moved to {moved}" if moved else f"sections and keys are: {_all_keys_text(sch)}"
-                raise ConfigError(f"{self.source}: --set {dotted}: no such key; {where}")
+                raise ConfigError(f"{self.source}: {spelled[dotted]}: no such key; {where}")
             data.setdefault(sec, {})[key] = value
-        return validate(data, self.source)
+            origins[sec, key] = spelled[dotted]
+        return validate(data, self.source, origins)
 
 
 def _plain(value):
@@ -171,13 +198,17 @@ def _plain(value):
     return value
 
 
-def validate(raw: Mapping[str, Any], source: str = "<dict>") -> Config:
+def validate(raw: Mapping[str, Any], source: str = "<dict>",
+             origins: Mapping[tuple[str, str], str] | None = None) -> Config:
     """Check a fully resolved nested dict against ``schema()``; returns a ``Config``.
+
+    ``origins`` names the keys that overrides set (``Config.origins``), for the messages.
 
     Every core section and the tables of the selected wind and sensor models are completed
     with the defaults of the keys that have one; a required key that is missing is an error.
     """
     sch = schema()
+    origins = dict(origins or {})
     data = _flatten_sections(raw, source)
     for section, table in data.items():
         if section not in sch:
@@ -192,7 +223,7 @@ def validate(raw: Mapping[str, Any], source: str = "<dict>") -> Config:
                 )
             allowed = sch[section][key].check(value)
             if allowed is not None:
-                raise ConfigError(f"{source}: [{section}] {key} = {value!r}: must be {allowed}")
+                raise ConfigError(f"{_where(source, origins, section, key)}: [{section}] {key} = {value!r}: must be {allowed}")
     needed = [*CORE, *_component_sections(data), *data]
     for section in dict.fromkeys(needed):
         table = data.setdefault(section, {})
@@ -206,9 +237,9 @@ def validate(raw: Mapping[str, Any], source: str = "<dict>") -> Config:
                 )
             table[key] = copy.deepcopy(spec.default)
     for section, key, value, allowed in _check_relations(data):
-        raise ConfigError(f"{source}: [{section}] {key} = {value!r}: must be {allowed}")
+        raise ConfigError(f"{_where(source, origins, section, key)}: [{section}] {key} = {value!r}: must be {allowed}")
     ordered = {sec: {k: data[sec][k] for k in sch[sec] if k in data[sec]} for sec in sch if sec in data}
-    return Config(ordered, source)
+    return Config(ordered, source, origins)
 
 
 def load(config: "str | Path | Mapping | Config", overrides: Mapping[str, Any] | None = None, **sections) -> Config:

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavwind.config.files import Overrides
 from uavwind.config.schema import HEADING_KEY, axis_values, key_spec
 from uavwind.config.validation import Config
 from uavwind.errors import ConfigError
@@ -129,18 +130,18 @@ def _axis(cfg: Config, base: Problem, name: str, key: str, values) -> Axis:
     base_leaves = jax.tree_util.tree_leaves(base.model)
     per_value = []
     for v in values:
-        prob = normalize(cfg.replace({key: v}))
+        prob = normalize(cfg.replace(Overrides({key: v}, {key: f"[sweep] axes {key} value {v!r}"})))
         if (prob.schedule, prob.components, prob.strategies, prob.dtype) != (base.schedule, base.components,
                                                                                base.strategies, base.dtype):
             raise ConfigError(
-                f"{cfg.source}: [sweep] axis {key} = {v!r} changes the time grid, a component (wind model, "
+                f"{cfg.where('sweep', 'axes')}: [sweep] axis {key} = {v!r} changes the time grid, a component (wind model, "
                 "strategy, sensor model), a static option of one (a loop count, an array size, a choice of "
                 "algorithm) or the dtype; an axis may only change parameter values: run one sweep per value instead"
             )
         leaves = jax.tree_util.tree_leaves(prob.model)
         if [np.shape(x) for x in leaves] != [np.shape(x) for x in base_leaves]:
             raise ConfigError(
-                f"{cfg.source}: [sweep] axis {key} = {v!r} changes the shape of a parameter (e.g. a number of "
+                f"{cfg.where('sweep', 'axes')}: [sweep] axis {key} = {v!r} changes the shape of a parameter (e.g. a number of "
                 "modes); an axis may only change parameter values: run one sweep per value instead"
             )
         per_value.append(leaves)
@@ -163,14 +164,14 @@ def plan(cfg: Config) -> Plan:
     names = [a.name for a in axes]
     for a in axes[:-1]:
         if a.name in FIXED_DIMS or names.count(a.name) > 1:
-            raise ConfigError(f"{cfg.source}: [sweep] axes {a.key}: its dimension name {a.name!r} is taken; "
+            raise ConfigError(f"{cfg.where('sweep', 'axes')}: [sweep] axes {a.key}: its dimension name {a.name!r} is taken; "
                               f"dimensions are {', '.join(FIXED_DIMS)} and one per axis")
     owner: dict[int, str] = {}
     for ax in axes:
         for leaf in ax.leaves:
             if leaf in owner:
                 raise ConfigError(
-                    f"{cfg.source}: [sweep] axes {owner[leaf]} and {ax.key} change the same normalized parameter; "
+                    f"{cfg.where('sweep', 'axes')}: [sweep] axes {owner[leaf]} and {ax.key} change the same normalized parameter; "
                     "sweep at most one of them"
                 )
             owner[leaf] = ax.key
@@ -189,7 +190,7 @@ def plan(cfg: Config) -> Plan:
     try:
         variables = strategy_variables([c.strategy for c in components])
     except ValueError as e:
-        raise ConfigError(f"{cfg.source}: [sweep] strategies: {e}") from None
+        raise ConfigError(f"{cfg.where('sweep', 'strategies')}: [sweep] strategies: {e}") from None
     return Plan(cfg, base, strategies, components, tuple(axes), sw["seeds"], dims, shape, tuple(chunks), variables)
 
 
