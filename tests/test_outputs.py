@@ -289,6 +289,65 @@ def test_a_categorical_axis_is_the_x_axis_in_the_configs_order():
         plt.close(fig)
 
 
+def _texts_outside(fig) -> list[str]:
+    """The titles and x labels of a laid-out figure that reach past its edges."""
+    fig.draw_without_rendering()
+    renderer, box = fig.canvas.get_renderer(), fig.bbox
+    texts = [fig._suptitle] + [t for ax in fig.axes for t in (ax.title, ax.xaxis.label)]
+    out = []
+    for t in texts:
+        e = t.get_window_extent(renderer)
+        if t.get_text() and (e.x0 < box.x0 - 0.5 or e.x1 > box.x1 + 0.5 or e.y0 < box.y0 - 0.5 or e.y1 > box.y1 + 0.5):
+            out.append(t.get_text())
+    return out
+
+
+@pytest.mark.parametrize("config_path, overrides", [
+    ("glider.toml", {}),  # six strategies, no power: the longest title
+    ("quick.toml", {"sweep.axes": {"wind.seed": [0, 1, 2]}}),  # an axis with a long description
+], ids=["glider-shear", "wind-seed"])
+def test_no_title_or_axis_label_is_cut_off_at_the_figures_edge(config_path, overrides):
+    from helpers import fake_dataset
+
+    ds = fake_dataset(CONFIGS / config_path, overrides)
+    for draw in (plots.benefit_plot, plots.benefit_heading_plot):
+        fig = draw(ds)
+        try:
+            assert _texts_outside(fig) == []
+            words = lambda text: text.split()
+            assert words(fig.get_suptitle())[:2] == ["Benefit", "vs"]  # rewrapped, not shortened
+        finally:
+            plt.close(fig)
+
+
+def test_strategies_are_set_apart_within_the_axis_range_and_between_neighbours():
+    for x, n in (([0.0, 0.1], 6), ([0.0, 0.01, 0.02, 0.5], 4), ([0.0, 0.02, 0.04, 0.0636, 0.08, 0.1], 6)):
+        x = np.asarray(x)
+        shifts = np.array([plots.dodged(x, i, n, log=False) - x for i in range(n)])
+        span, gap = np.ptp(x), np.diff(x).min()
+        assert np.abs(shifts).max() <= 0.05 * span  # the outer points stay near the sampled range
+        assert np.abs(shifts).max() < gap / 2  # and nearer their own value than the next one
+        assert np.all(np.diff(shifts, axis=0) > 0)  # in the legend's order, evenly
+    one = plots.dodged(np.array([0.05]), 0, 3, log=False)  # one value: a shift on its own scale
+    assert abs(one[0] - 0.05) <= 0.01
+
+
+def test_a_trajectory_without_a_finite_point_says_so_on_every_panel(monkeypatch, tmp_path):
+    keys = ["time_s", "x_ft", "y_ft", "wind_x_fts", "wind_y_fts", "airspeed_fts", "airspeed_command_fts", "heading_deg",
+            "heading_command_deg", "power_hp", "lift_coefficient", "bank_deg"]
+    tr = {k: np.full(5, np.nan) for k in keys}
+    tr["time_s"] = np.arange(5.0)
+    drawn, close = [], plt.close
+    monkeypatch.setattr(plt, "close", drawn.append)  # keep the figure to look at
+    plots._trajectory_figure(tr, "a non-finite flight", tmp_path / "t.png")
+    (fig,) = drawn
+    try:
+        notes = [[t.get_text() for t in ax.texts] for ax in fig.axes]
+        assert len(notes) == 6 and all(any("non-finite" in n for n in panel) for panel in notes), notes
+    finally:
+        close(fig)
+
+
 def test_the_readme_cites_files_of_the_repository_and_the_apis_own_signatures():
     """What the README cites is in a clone (no ../shared), and the signatures it writes out
     are the functions' own."""

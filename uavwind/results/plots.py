@@ -48,6 +48,28 @@ NO_BENEFIT = "no finite benefit: every flight here went non-finite or is not com
 NO_POWER = "no benefit of the mean power: " + metrics.UNPOWERED.replace(" (", "\n(").replace("; ", ";\n")
 
 
+def fit_texts(fig) -> None:
+    """Rewrap, at spaces, the figure's title and every panel's title and x label that is
+    wider than its room (the figure's width; the panel's, as laid out), so none is cut off
+    at the edge of the figure."""
+    fig.draw_without_rendering()  # the constrained layout: each panel's width
+    renderer = fig.canvas.get_renderer()
+
+    def fit(text, room):
+        lines = text.get_text().split("\n")
+        width = max(map(len, lines), default=0)
+        while width > 12 and text.get_window_extent(renderer).width > room:
+            width = int(width * 0.85)
+            text.set_text("\n".join(textwrap.fill(line, width) or line for line in lines))
+
+    title = getattr(fig, "_suptitle", None)
+    if title is not None:
+        fit(title, 0.98 * fig.bbox.width)
+    for ax in fig.axes:
+        fit(ax.title, ax.bbox.width)
+        fit(ax.xaxis.label, ax.bbox.width)
+
+
 def _no_data_note(ax, what=NO_BENEFIT):
     ax.text(0.5, 0.6, what, transform=ax.transAxes, ha="center", va="center", fontsize=9, color="0.3",
             bbox=dict(fc="white", ec="0.7"))
@@ -116,6 +138,8 @@ def _trajectory_figure(tr, title, path, arrows=12):
         ref = max(1.0, speed)
         ax.quiverkey(q, 0.9, 0.03, ref, f"{ref:.0f} ft/s", labelpos="N")
     ax.plot(tr["x_ft"][0] / 1000, tr["y_ft"][0] / 1000, "ko", ms=4, label="start")
+    if _finite_range(np.asarray(tr["x_ft"]) + np.asarray(tr["y_ft"])) is None:
+        _no_data_note(ax, "non-finite: no point of this ground track is finite")
     ax.set_xlabel("east x [kft]")
     ax.set_ylabel("north y [kft]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -145,6 +169,7 @@ def _trajectory_figure(tr, title, path, arrows=12):
         if i < len(panels) - 1:
             a.tick_params(labelbottom=False)
     a.set_xlabel("time [s]")
+    fit_texts(fig)
     try:
         fig.savefig(path, dpi=150)
     finally:
@@ -220,13 +245,19 @@ def mean_limits(means, margin: float = 0.1) -> tuple[float, float]:
 
 
 def dodged(x, i: int, n: int, log: bool, width: float = 0.4) -> np.ndarray:
-    """Sampled values ``x`` shifted for the ``i``-th of ``n`` strategies, the shifts spread
-    evenly over ``width`` of the smallest spacing of ``x`` (in log10 on a log axis), so that
-    intervals at one value stand side by side instead of on top of each other."""
+    """Sampled values ``x`` shifted for the ``i``-th of ``n`` strategies, so that intervals at
+    one value stand side by side instead of on top of each other: the shifts spread evenly
+    over ``width`` of the smallest spacing of ``x``, but of at most a fifth of their span
+    (two values far apart would put the outer points beyond the axis' range), in log10 on
+    a log axis; one value: over ``width`` of a tenth of its magnitude (1 at 0)."""
     x = np.asarray(x, dtype=float)
     u = np.log10(x) if log else x
     gaps = np.diff(np.unique(u))
-    step = width * (gaps.min() if gaps.size else 1.0) / max(n - 1, 1)
+    if gaps.size:
+        unit = min(gaps.min(), np.ptp(u) / 5)
+    else:
+        unit = 1.0 if log or not np.any(u) else 0.1 * float(np.max(np.abs(u)))
+    step = width * unit / max(n - 1, 1)
     u = u + (i - (n - 1) / 2) * step
     return 10 ** u if log else u
 
@@ -311,6 +342,7 @@ def benefit_plot(ds):
     against = f" vs {_label(ds, x_dim)}" if x_dim else ""
     fig.suptitle(f"Benefit{against}: mean over {n} seeds with 95 % t-intervals" + (_DODGED if x_dim and len(names) > 1 else "")
                  + "; y-range set by the means" + (f"\n{_CLIPPED}" if clipped else ""), fontsize=10)
+    fit_texts(fig)
     return fig
 
 
@@ -354,6 +386,7 @@ def benefit_heading_plot(ds):
     fig.suptitle("Benefit vs initial heading" + (f" at {note}" if note else "")
                  + f": mean over {n} seeds with 95 % t-intervals" + (_DODGED if len(names) > 1 else "")
                  + (f"\n{_CLIPPED}" if clipped else ""), fontsize=10)
+    fit_texts(fig)
     return fig
 
 
