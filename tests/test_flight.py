@@ -3,8 +3,10 @@ the handling of non-finite flights."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import re
 
 import jax
 import jax.numpy as jnp
@@ -197,6 +199,16 @@ def test_trim_flight_is_inside_the_envelope():
     assert h["above_vmax_fraction"] == h["altitude_band_fraction"] == h["load_factor_fraction"] == 0.0
     assert "WARNING" not in r.summary()
 
+
+
+def test_a_huge_final_state_prints_in_exponent_form_not_hundreds_of_digits():
+    """A uniform wind of 1e300 ft/s carried the aircraft 4e301 ft: printed as such."""
+    r = simulate_cached("nowind.toml", SHORT)
+    far = dataclasses.replace(r, final_state={**r.final_state, "x_ft": 4e301, "y_ft": -1e12, "airspeed_fts": 3e200})
+    line = next(l for l in far.summary().splitlines() if l.startswith("final airspeed"))
+    assert "position (4.000e+301, -1.000e+12, " in line and "3.000e+200 ft/s" in line and len(line) < 120, line
+    line = next(l for l in r.summary().splitlines() if l.startswith("final airspeed"))
+    assert re.search(r"position \(-?\d+, -?\d+, -?\d+\) ft", line), line  # ordinary ones as before, in whole feet
 
 def test_absurd_gradient_is_flagged_not_reported_as_a_saving():
     """A 50 1/s linear gradient drives the aircraft far beyond V_max and the altitude band:

@@ -101,6 +101,9 @@ def test_resume_of_a_finished_sweep_computes_nothing(reference, tmp_path):
     ds = api.sweep(QUICK, FAULT, out=out, resume=True, progress="quiet", figures=False)
     assert json.loads(ds.attrs["computed_chunks"]) == []
     assert_identical(ds, reference[0])
+    # The wall time printed and stored is the first run's: this one computed nothing.
+    assert ds.attrs["wall_time_s"] == manifest(out)["wall_time_s"] == reference[0].attrs["wall_time_s"]
+    assert manifest(reference[1])["wall_time_s"] == reference[0].attrs["wall_time_s"]
 
 
 def test_unlisted_chunk_reads_missing_and_is_recomputed(reference, tmp_path):

@@ -8,6 +8,7 @@ swept once per module; every assertion compares it with independent computations
 from __future__ import annotations
 
 import json
+import sys
 import re
 import math
 
@@ -533,6 +534,29 @@ def test_the_bars_elapsed_time_moves_while_the_first_chunk_compiles(capsys):
     err = capsys.readouterr().err  # before close(), which draws the bar a last time anyway
     bar.close()
     assert "compiling" in err and "00:02" in err  # redrawn each second, not only when a chunk ends
+
+
+def test_the_bar_is_drawn_on_a_terminal_that_reports_no_width(monkeypatch):
+    """A new pseudo-terminal has 0 columns (as under ``script -qc``); tqdm drew nothing there."""
+    import os
+    import pty
+    import select
+
+    master, slave = pty.openpty()
+    assert os.get_terminal_size(slave).columns == 0
+    with os.fdopen(slave, "w") as tty:
+        monkeypatch.setattr(sys, "stderr", tty)
+        bar = runner.Progress(2, "auto")
+        bar.update("chunk 0", 10)
+        bar.update("chunk 1", 10)
+        bar.close()
+        tty.flush()
+        drawn = b""
+        while select.select([master], [], [], 0.5)[0]:  # all that was written, in as many reads as it takes
+            drawn += os.read(master, 65536)
+    os.close(master)
+    drawn = drawn.decode()
+    assert bar.mode == "bar" and "sweep: 100%" in drawn and "2/2" in drawn, drawn
 
 
 def test_categories_are_not_joined_and_two_values_decades_apart_are_on_a_log_axis():

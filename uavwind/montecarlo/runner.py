@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import sys
 import threading
 import time
@@ -79,6 +80,17 @@ class RunOptions:
 PROGRESS_MODES = ("auto", "bar", "lines", "quiet")
 
 
+def _bar_size(stream) -> dict:
+    """tqdm's size arguments: none (it fits the bar to the terminal), or 80 x 24 where the
+    terminal reports no size (a pseudo-terminal without one, as under ``script``: tqdm would
+    draw an empty line, its bar beyond a screen of 0 rows)."""
+    try:
+        size = os.get_terminal_size(stream.fileno())
+    except (AttributeError, OSError, ValueError):  # not a file descriptor's terminal
+        return {}
+    return {} if size.columns > 0 and size.lines > 0 else {"ncols": size.columns or 80, "nrows": size.lines or 24}
+
+
 class Progress:
     """A tqdm bar on a terminal, one line per chunk otherwise, nothing when quiet.
 
@@ -108,7 +120,7 @@ class Progress:
             self.mode = "bar" if sys.stderr.isatty() else "lines"
         if self.mode == "bar":
             # tqdm's own rate and remaining time would count the compile: our ETA is in the postfix.
-            self.bar = tqdm(total=total, unit="chunk", desc="sweep", file=sys.stderr,
+            self.bar = tqdm(total=total, unit="chunk", desc="sweep", file=sys.stderr, **_bar_size(sys.stderr),
                             bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]")
             self.bar.set_postfix_str("compiling, then the first chunk")
             # The elapsed time moves while nothing finishes (a compile can take a minute).
@@ -264,7 +276,8 @@ def sweep(plan, options: RunOptions, source=None, overrides: Mapping[str, Any] |
             cost.record(cost.machine_key(len(executor.devices(devices)), plan.config["simulation"]["dtype"]), *rate,
                         chunk_flights=plan.chunk_flights, config=plan.config.source, wind=cost.wind_class(plan),
                         compiled=executor.cold_compiles > cold_before)
-        wall = earlier + time.time() - start  # every call on this directory, when resumed
+        # Every call on this directory that computed a chunk (a resume with nothing left adds no time).
+        wall = earlier + time.time() - start if computed or store is None else earlier
         template.attrs.update({"wall_time_s": wall, "backend": backend, "computed_chunks": json.dumps(sorted(computed))})
         template.attrs["devices"] = len(executor.devices(devices)) if backend == "local" else "per worker"
         if store is not None:

@@ -126,8 +126,8 @@ class SimulationResult:
             )
         fs = self.final_state
         lines.append(
-            f"final airspeed {fs['airspeed_fts']:.2f} ft/s, heading {wrap_degrees(fs['heading_deg'], 1):.1f} deg, "
-            f"position ({fs['x_ft']:.0f}, {fs['y_ft']:.0f}, {fs['h_ft']:.0f}) ft"
+            f"final airspeed {fixed(fs['airspeed_fts'], 2)} ft/s, heading {wrap_degrees(fs['heading_deg'], 1):.1f} deg, "
+            f"position ({', '.join(fixed(fs[k], 0) for k in ('x_ft', 'y_ft', 'h_ft'))}) ft"
         )
         active = [
             f"{kind} {name} {100 * frac:.1f} %"
@@ -177,11 +177,23 @@ def json_safe(obj):
     return obj
 
 
+# Beyond this magnitude a number is printed in exponent form (a 1e300 ft/s wind would
+# otherwise print a 300-digit position).
+FIXED_MAX = 1e9
+
+
+def fixed(x: float, digits: int, sign: str = "") -> str:
+    """``x`` with ``digits`` decimals (``sign="+"``: and its sign), in exponent form beyond
+    ``FIXED_MAX``; a value that rounds to zero is "0.00" ("+0.00"), never "-0.00"."""
+    if not abs(x) < FIXED_MAX:  # also inf and nan, which format as they are
+        return f"{x:{sign}.3e}"
+    text = f"{x:{sign}.{digits}f}"
+    return f"{0.0:{sign}.{digits}f}" if float(text) == 0 else text
+
+
 def signed(x: float, digits: int) -> str:
-    """``x`` with its sign and ``digits`` decimals; a value that rounds to zero is "+0.00",
-    never "-0.00"."""
-    text = f"{x:+.{digits}f}"
-    return f"{0.0:+.{digits}f}" if float(text) == 0 else text
+    """``fixed(x, digits, "+")``: "+0.00", never "-0.00"."""
+    return fixed(x, digits, "+")
 
 
 def wrap_degrees(deg: float, digits: int) -> float:

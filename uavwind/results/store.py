@@ -271,7 +271,12 @@ class Store:
         self.done.add(chunk.index)
 
     def set_attrs(self, attrs: dict) -> None:
+        """Set the dataset's attributes; ``wall_time_s`` also in the manifest (what a resume adds to)."""
         zarr.open_group(str(self.zarr_path), mode="a").attrs.update(attrs)
+        if "wall_time_s" in attrs and attrs["wall_time_s"] != self._manifest.get("wall_time_s"):
+            manifest = {**self._manifest, "wall_time_s": attrs["wall_time_s"]}
+            _write_json_atomic(self.path / MANIFEST, manifest)
+            self._manifest = manifest
 
     def write_summary(self, table) -> None:
         """``summary.csv``: ``table`` (a pandas DataFrame, ``metrics.summary_table``)."""
