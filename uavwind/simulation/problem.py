@@ -13,6 +13,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from uavwind import guidance, wind
 from uavwind.config.validation import Config, component_names, component_table, flown_strategies
@@ -99,7 +100,11 @@ def normalize(cfg: Config) -> Problem:
         dgamma_max=scales.angle(gd["dgamma_max_deg"]),
         altitude_band=jnp.asarray([scales.length(h) for h in gd["altitude_band_ft"]]),
     )
-    cast = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), tree)
+    def cast(tree):
+        # NumPy leaves: a jnp.asarray per leaf dispatches an XLA convert each (about 20 ms
+        # per normalize, paid per value of every sweep axis); jit takes them as they are.
+        return jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), tree)
+
     aircraft = cast(aircraft)
     initial = FlightState(
         position=jnp.zeros(3, dtype),
