@@ -120,3 +120,43 @@ def sweep(
     runtime.setup()
     options = runner.RunOptions(out, overwrite, resume, backend, scheduler, workers, progress, devices, figures)
     return runner.sweep(grid.plan(cfg), options, config, {**(overrides or {}), **sections})
+
+
+def optimize(config, overrides: Mapping[str, Any] | None = None, *, out=None, verbose: bool = False, **sections):
+    """Solve the config's ``[optimal] problem`` by direct transcription and IPOPT.
+
+    Args:
+        config, overrides, **sections: as for ``simulate``.
+        out: a new (or empty) directory for ``optimum.zarr``, ``optimum.json`` and
+            ``figures/optimum.png``/``.pdf``; written only when the solve converged.
+        verbose: print IPOPT's iterations.
+
+    Returns:
+        an ``OptimalResult`` (``converged`` False: IPOPT's status says why; nothing written).
+    """
+    from pathlib import Path
+
+    from uavwind import optimal
+    from uavwind.results import optimum, plots
+    from uavwind.runtime import versions
+
+    prob = problem(config, overrides, **sections)
+    if out is not None:
+        out = Path(out)
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):  # before the solve, not after it
+            raise optimum.OutputError(f"--out {out}: exists and is not an empty directory; name a new one")
+    cfg = prob.config
+    settings = cfg["optimal"]
+    transcribed = optimal.PROBLEMS[settings["problem"]](prob)
+    solution = optimal.solve(transcribed.nlp, transcribed.z0, transcribed.lbz, transcribed.ubz, transcribed.lbg,
+                             transcribed.ubg, tolerance=settings["tolerance"],
+                             max_iterations=settings["max_iterations"], verbose=verbose)
+    decoded = transcribed.decode(solution.z)
+    result = optimum.OptimalResult(
+        problem=settings["problem"], status=solution.status, converged=solution.success, iterations=solution.iterations,
+        wall_s=solution.wall_s, shear_per_s=decoded.pop("shear_per_s"), loop_time_s=decoded.pop("loop_time_s"),
+        trajectory=decoded, bounds=transcribed.bounds, method=settings["method"], nodes=settings["nodes"],
+        config=cfg.to_dict(), versions=versions(), transcribed=transcribed, solution=solution)
+    if out is not None and result.converged:
+        optimum.write(result, out, plots.optimum_figure)
+    return result

@@ -240,10 +240,27 @@ def _default_config():
     return CONFIG_DIR / "scaneagle.toml"
 
 
+def _cmd_optimize(args) -> int:
+    if args.out is not None and not args.out.strip():
+        raise ConfigError("--out '': name a directory")
+    result = api.optimize(args.config, _overrides(args.set), out=args.out, verbose=args.verbose)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    else:
+        print(result.summary())
+    if not result.converged:
+        print(f"uavwind: error: the solve did not converge ({result.status}); nothing was written", file=sys.stderr)
+        return 1
+    if args.out is not None and not args.json:
+        print(f"optimum in {args.out}/ (optimum.zarr, optimum.json, figures/)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="uavwind", description="Real-time wind-energy guidance strategies for UAVs, evaluated by Monte Carlo "
                 "simulation: fly one closed loop (simulate), sweep strategies over a grid (sweep), redraw a sweep's "
-                "figures (plot), time the production path (bench), check the analytic Hessian (check-hessian).")
+                "figures (plot), solve an optimal-control problem (optimize), time the production path (bench), check "
+                "the analytic Hessian (check-hessian).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("simulate", help="fly one closed loop and report its mean power and health")
     s.add_argument("config", help="TOML config file")
@@ -284,6 +301,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="a small workload (minutes: its compiles dominate)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.set_defaults(func=_cmd_bench)
+
+    o = sub.add_parser("optimize", help="solve the config's [optimal] problem (e.g. Zhao's least shear of a soaring loop)")
+    o.add_argument("config", help="TOML config file (its [optimal] section; configs/zhao.toml)")
+    o.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config key (repeatable)")
+    o.add_argument("--out", metavar="DIR", help="a new directory for the optimum (zarr, JSON, figure); written only if it converged")
+    o.add_argument("--json", action="store_true", help="print one JSON object")
+    o.add_argument("--verbose", action="store_true", help="print IPOPT's iterations")
+    o.set_defaults(func=_cmd_optimize)
 
     c = sub.add_parser("check-hessian", help="compare the closed-form T1/T2 with jax.grad/jax.hessian")
     c.add_argument("--samples", type=int, default=1000, help="random states and wind samples (default 1000)")

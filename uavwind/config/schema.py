@@ -15,6 +15,8 @@ import numpy as np
 from uavwind.guidance import STRATEGIES
 from uavwind.model.dynamics import FLIGHT_MODELS
 from uavwind.model.sensors import SENSORS
+from uavwind.optimal.collocation import METHODS as COLLOCATION_METHODS
+from uavwind.optimal.problems import PROBLEMS as OPTIMAL_PROBLEMS
 from uavwind.wind import WIND_MODELS
 from uavwind.settings import SEED_INDEX_MAX, SEED_MAX, Key, choice, integer, is_number, names, number, vector
 
@@ -158,6 +160,17 @@ def _flight_models():
     return list(FLIGHT_MODELS)
 
 
+def interval(doc, lo=None, example="", **options):
+    """[lowest, highest]: two finite numbers, lowest < highest (and >= ``lo``)."""
+    def check(v):
+        allowed = "[lowest, highest]: two finite numbers with lowest < highest" + (f", lowest >= {lo:g}" if lo is not None else "")
+        if not (isinstance(v, list) and len(v) == 2 and all(is_number(x) and math.isfinite(x) for x in v) and v[0] < v[1]):
+            return allowed
+        return allowed if lo is not None and v[0] < lo else None
+
+    return Key(check, doc, example, **options)
+
+
 
 # The sections every config has.  Components add theirs (``schema``): a wind model its
 # [wind.NAME] table, a sensor model its [sensors.NAME] table, a strategy its [guidance] options.
@@ -218,6 +231,31 @@ CORE: dict[str, dict[str, Key]] = {
                        "[wind.MODEL]", _wind_models, example='["boundary_layer", "turbulence"]'),
         "seed": integer("base seed of the random wind parameters (realization i uses (seed, i))", 0, example="0", default=0,
                         hi=SEED_MAX),
+    },
+    "optimal": {
+        "problem": choice("optimal-control problem of `uavwind optimize`: min_shear_loop (Zhao's least shear of a "
+                          "closed energy-neutral loop in the linear boundary layer)", lambda: list(OPTIMAL_PROBLEMS),
+                          example='"min_shear_loop"', default="min_shear_loop"),
+        "method": choice("collocation: hermite_simpson (4th order) or trapezoidal (2nd order)",
+                         lambda: list(COLLOCATION_METHODS), example='"hermite_simpson"', default="hermite_simpson"),
+        "nodes": integer("mesh nodes of the transcription (uniform in time)", 3, example="41", default=41, hi=2001),
+        "loop_time_s": interval("[shortest, longest] loop time [s]", 0.0, example="[10.0, 30.0]", default=[10.0, 30.0]),
+        "airspeed_min_fts": number("lowest airspeed along the optimum [ft/s] (the highest is aircraft.v_max_fts)", 0,
+                                   lo_open=True, example="10.0", default=10.0),
+        "flight_path_max_deg": number("largest |flight-path angle| along the optimum [deg]", 0, 90, lo_open=True,
+                                      hi_open=True, example="75.0", default=75.0),
+        "altitude_band_ft": interval("[lowest, highest] altitude along the optimum relative to the start [ft]",
+                                     example="[0.0, 1000.0]", default=[0.0, 1000.0]),
+        "load_factor_min": number("lowest load factor L / (m g) along the optimum (the highest is "
+                                  "aircraft.load_factor_max)", example="-2.0", default=-2.0),
+        "heading_range_deg": interval("[lowest, highest] heading along the optimum [deg]", example="[-225.0, 225.0]",
+                                      default=[-225.0, 225.0]),
+        "shear_max_per_s": number("largest shear beta the problem may choose [1/s]", 0, lo_open=True, example="1.0",
+                                  default=1.0),
+        "guess_loop_time_s": number("the initial guess's loop time [s]", 0, lo_open=True, example="24.0", default=24.0),
+        "guess_shear_per_s": number("the initial guess's shear [1/s]", 0, example="0.08", default=0.08),
+        "tolerance": number("IPOPT's convergence tolerance (its tol)", 0, lo_open=True, example="1e-8", default=1e-8),
+        "max_iterations": integer("IPOPT's iteration limit (its max_iter)", 1, example="1000", default=1000),
     },
     "sensors": {
         "model": choice("what the strategy measures; its settings are in [sensors.MODEL]", _sensors,

@@ -445,3 +445,42 @@ def sweep_figures(directory, ds=None):
         for ext in ("png", "pdf"):
             paths.append(_trajectory_figure(tr, title, figs / f"trajectory.{ext}"))
     return paths
+
+
+def optimum_figure(result, path_stem) -> list[Path]:
+    """An optimal-control answer (``optimum.OptimalResult``): the 3-D path coloured by
+    airspeed, and h, V, C_L, bank and load factor against time, with the bounds dashed.
+    Writes ``path_stem``.png and .pdf; returns the paths."""
+    from matplotlib import cm, colors
+
+    tr = result.trajectory
+    t = tr["time_s"]
+    fig = plt.figure(figsize=(12, 7), constrained_layout=True)
+    grid = fig.add_gridspec(5, 2, width_ratios=[1.3, 1])
+    ax = fig.add_subplot(grid[:, 0], projection="3d")
+    norm = colors.Normalize(np.min(tr["airspeed_fts"]), np.max(tr["airspeed_fts"]))
+    x, y, h, v = tr["x_ft"], tr["y_ft"], tr["h_ft"], tr["airspeed_fts"]
+    for i in range(len(t) - 1):
+        ax.plot(x[i:i + 2], y[i:i + 2], h[i:i + 2], color=cm.viridis(norm(0.5 * (v[i] + v[i + 1]))), lw=2)
+    ax.set_xlabel("east x [ft]")
+    ax.set_ylabel("north y [ft]")
+    ax.set_zlabel("altitude h [ft]")
+    fig.colorbar(cm.ScalarMappable(norm=norm, cmap="viridis"), ax=ax, shrink=0.6, label="airspeed V [ft/s]")
+    panels = (("h_ft", "h [ft]"), ("airspeed_fts", "V [ft/s]"), ("lift_coefficient", "C_L"), ("bank_deg", "μ [deg]"),
+              ("load_factor", "n"))
+    for i, (key, label) in enumerate(panels):
+        a = fig.add_subplot(grid[i, 1])
+        a.plot(t, tr[key], lw=1.0)
+        lo, hi = result.bounds.get(key, (None, None))
+        for b in (lo, hi):
+            if b is not None and key != "h_ft":
+                a.axhline(b, color="C3", lw=0.7, ls="--")
+        a.set_ylabel(label)
+        a.grid(alpha=0.3)
+        if i < len(panels) - 1:
+            a.tick_params(labelbottom=False)
+    a.set_xlabel("time [s]")
+    fig.suptitle(f"{result.problem}: beta* = {result.shear_per_s:.5f} 1/s, loop {result.loop_time_s:.2f} s "
+                 f"({result.method}, {result.nodes} nodes; dashed: bounds)", fontsize=10)
+    fit_texts(fig)
+    return _save(fig, path_stem)

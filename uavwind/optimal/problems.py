@@ -1,0 +1,181 @@
+"""Optimal-control problems on uavwind's own point mass, as transcribed NLPs.
+
+``min_shear_loop`` is Zhao's (Zhao, "Optimal patterns of glider dynamic soaring", Optim.
+Control Appl. Meth. 25, 2004; Darby, Hager & Rao 2011; yapss's ``dynamic_soaring``
+example): the least shear beta of the linear layer W_x = beta z in which the glider flies
+a closed, energy-neutral loop.  Decision: the states and controls at the collocation
+points, the loop time T and beta.  Constraints: the collocation defects; x, y and h back at
+their start (0); V and gamma periodic; Psi turned by one full circle; the load factor
+n = rho_bar V^2 C_L (NOTES 1: lift / (m g) in these units) within its range at every
+point; the bounds of the aircraft (C_L, bank, power) and of the problem (airspeed,
+flight-path angle, altitude band, loop time).
+
+Everything is in the normalized units of ``model.normalization``: the equations are
+``model.dynamics.derivatives`` with the configured wind model's ``sample`` (the vector, the
+gradient and the rate), exactly as a flight integrates them; only the shear of the wind's
+parameters is replaced by the decision variable.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from uavwind.errors import ConfigError
+from uavwind.model.dynamics import Controls, FlightState, derivatives, wind_rates
+from uavwind.optimal.collocation import STATE, Transcription
+from uavwind.optimal.sparse import Block, SparseNLP
+
+
+class Transcribed(NamedTuple):
+    """A problem ready for the solver.
+
+    Attributes:
+        nlp: the ``SparseNLP``.
+        transcription: the layout of z.
+        z0: the initial guess.
+        lbz, ubz, lbg, ubg: the bounds.
+        decode: ``z -> {name: array}`` of the trajectory in dimensional units.
+        bounds: ``{variable: (lowest, highest)}`` imposed, in the units of ``decode``.
+        rhs: the right-hand side ``rhs(state, controls, t, globals)`` that was transcribed.
+    """
+
+    nlp: SparseNLP
+    transcription: Transcription
+    z0: np.ndarray
+    lbz: np.ndarray
+    ubz: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    decode: Callable[[np.ndarray], dict]
+    bounds: dict
+    rhs: Callable
+
+
+def point_mass(aircraft, wind_model, wind_params, parameters: Callable[[Any, Any], Any]):
+    """``rhs(state (6,), controls (3,), t, globals) -> (6,)``: ``model.dynamics.derivatives``
+    in the wind ``wind_model.sample(parameters(wind_params, globals), position, t)``."""
+
+    def rhs(s, c, t, g):
+        state = FlightState(s[0:3], s[3], s[4], s[5])
+        controls = Controls(c[0], c[1], c[2])
+        wind = wind_model.sample(parameters(wind_params, g), state.position, t)
+        d = derivatives(state, controls, wind, wind_rates(state, wind), aircraft)
+        return jnp.concatenate([d.position, jnp.stack([d.airspeed, d.heading, d.flight_path])])
+
+    return rhs
+
+
+def load_factor(aircraft):
+    """n = L / (m g) = rho_bar V^2 C_L at a point (``derivatives``: rho_bar V C_L is n / V)."""
+    return lambda s, c: jnp.stack([aircraft.rho_bar * s[3] ** 2 * c[1]])
+
+
+def min_shear_loop(problem) -> Transcribed:
+    """Zhao's problem (module docstring) for ``problem`` (a ``simulation.problem.Problem``
+    whose wind is the linear boundary layer), with its config's ``[optimal]`` settings; the
+    highest airspeed and load factor are the aircraft's (``v_max_fts``, ``load_factor_max``)."""
+    cfg = problem.config
+    wind = cfg["wind"]
+    if wind["model"] != "boundary_layer" or cfg["wind.boundary_layer"]["profile"] != "linear":
+        raise ConfigError(f"{cfg.where('optimal', 'problem')}: [optimal] problem = 'min_shear_loop' needs the linear "
+                          f"shear layer: [wind] model = \"boundary_layer\" with [wind.boundary_layer] profile = \"linear\" "
+                          f"(this config flies {wind['model']!r})")
+    settings = _settings(cfg)
+    sc, a = problem.scales, problem.model.aircraft
+    tr = Transcription(settings.method, settings.nodes, globals=2)  # T, beta
+    wind_model = problem.components.wind_model
+    params = wind_model.realize(problem.model.wind, None)
+    rhs = point_mass(a, wind_model, params, lambda p, g: p._replace(shear=g[1]))
+    last = (tr.points - 1) * tr.per_point
+    ends = np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
+
+    def periodic(u, data):
+        s0, s1 = u[:STATE], u[tr.per_point:tr.per_point + STATE]
+        return jnp.stack([s1[3] - s0[3], s1[5] - s0[5], s1[4] - s0[4]])  # V, gamma periodic; Psi turned
+
+    groups = [tr.defects(rhs), tr.at_points(load_factor(a)), Block(periodic, ends)]
+    objective = Block(lambda u, data: u[1:2], tr.global_index()[None, :])  # beta
+    nlp = SparseNLP(tr.n, objective, groups)
+    # Bounds.
+    big = sc.length(1e5)
+    deg = math.radians
+    lo_state = [-big, -big, sc.length(settings.altitude_band_ft[0]), sc.speed(settings.airspeed_min_fts),
+                deg(settings.heading_range_deg[0]), -deg(settings.flight_path_max_deg)]
+    hi_state = [big, big, sc.length(settings.altitude_band_ft[1]), float(a.v_max),
+                deg(settings.heading_range_deg[1]), deg(settings.flight_path_max_deg)]
+    lo_control = [float(a.power_min), float(a.cl_min), -float(a.bank_max)]
+    hi_control = [float(a.power_max), float(a.cl_max), float(a.bank_max)]
+    lbz = np.tile(lo_state + lo_control, tr.points)
+    ubz = np.tile(hi_state + hi_control, tr.points)
+    for j in (0, tr.points - 1):  # x, y, h back at the start
+        lbz[j * tr.per_point:j * tr.per_point + 3] = 0.0
+        ubz[j * tr.per_point:j * tr.per_point + 3] = 0.0
+    lbz = np.concatenate([lbz, [sc.time(settings.loop_time_s[0]), 0.0]])
+    ubz = np.concatenate([ubz, [sc.time(settings.loop_time_s[1]), sc.per_time(settings.shear_max_per_s)]])
+    intervals = tr.nodes - 1
+    lbg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, settings.load_factor_min),
+                          [0.0, 0.0, 2 * math.pi]])
+    ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, cfg["aircraft"]["load_factor_max"]),
+                          [0.0, 0.0, 2 * math.pi]])
+    z0 = tr.pack(*_loop_guess(tr, sc, settings, a))
+    z0 = np.clip(z0, lbz, ubz)
+
+    def decode(z):
+        s, c, g = tr.unpack(np.asarray(z, float))
+        t = tr.times(g[0])
+        return {
+            "time_s": sc.to_seconds(t), "x_ft": sc.to_feet(s[:, 0]), "y_ft": sc.to_feet(s[:, 1]),
+            "h_ft": sc.to_feet(s[:, 2]), "airspeed_fts": sc.to_fts(s[:, 3]), "heading_deg": np.degrees(s[:, 4]),
+            "flight_path_deg": np.degrees(s[:, 5]), "power_hp": sc.to_hp(c[:, 0]), "lift_coefficient": c[:, 1],
+            "bank_deg": np.degrees(c[:, 2]), "load_factor": float(a.rho_bar) * s[:, 3] ** 2 * c[:, 1],
+            "loop_time_s": float(sc.to_seconds(g[0])), "shear_per_s": float(g[1] / sc.time_s),
+        }
+
+    ac = cfg["aircraft"]
+    bounds = {"load_factor": (settings.load_factor_min, ac["load_factor_max"]),
+              "lift_coefficient": (ac["cl_min"], ac["cl_max"]), "bank_deg": (-ac["bank_max_deg"], ac["bank_max_deg"]),
+              "airspeed_fts": (settings.airspeed_min_fts, ac["v_max_fts"]),
+              "flight_path_deg": (-settings.flight_path_max_deg, settings.flight_path_max_deg),
+              "h_ft": tuple(settings.altitude_band_ft)}
+    return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, decode, bounds, rhs)
+
+
+class _Settings(NamedTuple):
+    method: str
+    nodes: int
+    loop_time_s: list
+    airspeed_min_fts: float
+    flight_path_max_deg: float
+    altitude_band_ft: list
+    load_factor_min: float
+    heading_range_deg: list
+    shear_max_per_s: float
+    guess_loop_time_s: float
+    guess_shear_per_s: float
+
+
+def _settings(cfg) -> _Settings:
+    return _Settings(**{k: cfg["optimal"][k] for k in _Settings._fields})
+
+
+def _loop_guess(tr: Transcription, sc, settings: _Settings, a):
+    """yapss's guess for Zhao's loop: an ellipse 1,200 ft by 400 ft tilted up by 35 deg, at
+    150 ft/s, C_L 0.5, bank 45 deg, Psi turning once (from -180 deg: the loop's south-going
+    start), T and beta as set."""
+    t = tr.times(1.0)
+    theta = 2 * math.pi * t
+    x = 600.0 * (np.cos(theta) - 1.0)
+    y = -200.0 * np.sin(theta)
+    h = -0.7 * x
+    states = np.stack([sc.length(x), sc.length(y), sc.length(h), np.full_like(t, sc.speed(150.0)),
+                       -math.pi + theta, np.zeros_like(t)], axis=1)
+    controls = np.stack([np.full_like(t, float(a.power_min)), np.full_like(t, 0.5), np.full_like(t, math.radians(45.0))],
+                        axis=1)
+    return states, controls, [sc.time(settings.guess_loop_time_s), sc.per_time(settings.guess_shear_per_s)]
+
+
+PROBLEMS = {"min_shear_loop": min_shear_loop}

@@ -1,0 +1,58 @@
+"""The optimum flown open loop: its controls, linear between the collocation points (and
+repeated every period), integrated by the flights' RK4 (``model.dynamics.rk4_step``) at a
+fixed step.  Open-loop soaring is unstable (a loop's errors grow from cycle to cycle), so
+this checks the transcription over a cycle or a few, not a strategy."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavwind.model.dynamics import rk4_step
+from uavwind.optimal.collocation import STATE
+
+
+class Replay(NamedTuple):
+    """States of the open-loop flight (normalized), at ``times``.
+
+    Attributes:
+        times: (steps + 1,) normalized time from 0.
+        states: (steps + 1, 6) x, y, h, V, Psi, gamma.
+        step: the RK4 step (normalized): the period divided into a whole number of steps.
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    step: float
+
+
+def replay(transcribed, z, dt: float, cycles: int = 1) -> Replay:
+    """Fly the controls of ``z`` (a ``problems.Transcribed``'s solution) from its initial
+    state for ``cycles`` periods with RK4 steps of about ``dt`` (normalized)."""
+    tr = transcribed.transcription
+    s, c, g = (np.asarray(a, float) for a in tr.unpack(np.asarray(z, float)))
+    period = float(g[0])
+    per_cycle = max(1, int(round(period / dt)))
+    h = period / per_cycle
+    knots = jnp.asarray(tr.times(period))
+    controls = jnp.asarray(c)
+    rhs, globals_ = transcribed.rhs, jnp.asarray(g)
+
+    def control(t):
+        phase = jnp.mod(t, period)
+        return jax.vmap(lambda column: jnp.interp(phase, knots, column), in_axes=1)(controls)
+
+    def field(y, t, stage, first):
+        return rhs(y, control(t), t, globals_), first
+
+    def step(y, k):
+        t = k * h
+        y_next, _ = rk4_step(field, y, t, h, jnp.zeros(()))
+        return y_next, y_next
+
+    run = jax.jit(lambda y0: jax.lax.scan(step, y0, jnp.arange(per_cycle * cycles, dtype=y0.dtype))[1])
+    states = np.concatenate([s[:1, :STATE], np.asarray(run(jnp.asarray(s[0, :STATE])))])
+    return Replay(np.arange(per_cycle * cycles + 1) * h, states, h)
