@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 
 import jax
 import jax.numpy as jnp
@@ -69,6 +70,41 @@ def test_the_optimal_controls_flown_open_loop_by_the_rk4_retrace_the_loop(zhao):
     weak[tp.transcription.point_index(np.arange(tp.transcription.points))[:, 7]] *= 0.9  # C_L
     off = optimal.replay(tp, weak, sc.time(0.02))
     assert sc.to_feet(np.abs(off.states[-1, :3] - s[-1, :3]).max()) > 0.05 * extent
+
+
+GLIDE = {"optimal.problem": "max_gain_loop", "optimal.turn_deg": 0.0, "optimal.closed": False, "optimal.nodes": 5,
+         "optimal.altitude_band_ft": [-1000.0, 1000.0], "wind.model": "uniform"}
+
+
+def _least_sink_fts(cfg) -> float:
+    """The least sink rate of steady straight gliding, from the steady equations alone:
+    L = W cos(gamma), D = -W sin(gamma), so sin(gamma) = -(q S C_D0 / W) - K W cos^2(gamma) / (q S)
+    with q = rho V^2 / 2, solved for gamma at each V, and -V sin(gamma) minimized over V."""
+    from scipy.optimize import brentq, minimize_scalar
+
+    from uavwind.model.normalization import isa_density
+
+    a = cfg["aircraft"]
+    rho, w, area = isa_density(cfg["atmosphere"]["altitude_ft"]), a["weight_lb"], a["wing_area_ft2"]
+
+    def sink(v):
+        qs = 0.5 * rho * v * v * area
+        gamma = brentq(lambda g: math.sin(g) + qs * a["cd0"] / w + a["k"] * w * math.cos(g) ** 2 / qs, -1.5, 0.0,
+                       xtol=1e-15)
+        return -v * math.sin(gamma)
+
+    return minimize_scalar(sink, bounds=(30.0, 150.0), method="bounded", options={"xatol": 1e-10}).fun
+
+
+def test_in_still_air_the_best_periodic_glide_is_the_least_sink_and_a_uniform_wind_changes_nothing():
+    calm = api.optimize(ZHAO, {**GLIDE, "wind.uniform.velocity_fts": [0.0, 0.0, 0.0]})
+    assert calm.converged
+    sink = -calm.gain_ft / calm.loop_time_s
+    assert sink == pytest.approx(_least_sink_fts(calm.config), rel=1e-6)
+    # Galilean: the air-relative problem is the same in any uniform wind.
+    windy = api.optimize(ZHAO, {**GLIDE, "wind.uniform.velocity_fts": [15.0, -10.0, 0.0]})
+    assert windy.converged and windy.gain_ft / windy.loop_time_s == pytest.approx(-sink, rel=1e-7)
+    np.testing.assert_allclose(windy.trajectory["airspeed_fts"], calm.trajectory["airspeed_fts"], rtol=1e-6)
 
 
 @functools.lru_cache(maxsize=None)  # each compiled once, for both tests below

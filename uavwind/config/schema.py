@@ -18,7 +18,7 @@ from uavwind.model.sensors import SENSORS
 from uavwind.optimal.collocation import METHODS as COLLOCATION_METHODS
 from uavwind.optimal.problems import PROBLEMS as OPTIMAL_PROBLEMS
 from uavwind.wind import WIND_MODELS
-from uavwind.settings import SEED_INDEX_MAX, SEED_MAX, Key, choice, integer, is_number, names, number, vector
+from uavwind.settings import SEED_INDEX_MAX, SEED_MAX, Key, boolean, choice, integer, is_number, names, number, vector
 
 
 def strategy_list(doc, example=""):
@@ -234,7 +234,8 @@ CORE: dict[str, dict[str, Key]] = {
     },
     "optimal": {
         "problem": choice("optimal-control problem of `uavwind optimize`: min_shear_loop (Zhao's least shear of a "
-                          "closed energy-neutral loop in the linear boundary layer)", lambda: list(OPTIMAL_PROBLEMS),
+                          "closed energy-neutral loop in the linear boundary layer) or max_gain_loop (the periodic "
+                          "flight of greatest altitude gain per cycle in the configured wind)", lambda: list(OPTIMAL_PROBLEMS),
                           example='"min_shear_loop"', default="min_shear_loop"),
         "method": choice("collocation: hermite_simpson (4th order) or trapezoidal (2nd order)",
                          lambda: list(COLLOCATION_METHODS), example='"hermite_simpson"', default="hermite_simpson"),
@@ -250,6 +251,10 @@ CORE: dict[str, dict[str, Key]] = {
                                   "aircraft.load_factor_max)", example="-2.0", default=-2.0),
         "heading_range_deg": interval("[lowest, highest] heading along the optimum [deg]", example="[-225.0, 225.0]",
                                       default=[-225.0, 225.0]),
+        "turn_deg": number("max_gain_loop: the heading turned per cycle [deg] (0: straight; min_shear_loop: 360)",
+                           example="360.0", default=360.0),
+        "closed": boolean("max_gain_loop: x and y back at the start (a loop over the ground; min_shear_loop: true)",
+                          example="true", default=True),
         "shear_max_per_s": number("largest shear beta the problem may choose [1/s]", 0, lo_open=True, example="1.0",
                                   default=1.0),
         "guess_loop_time_s": number("the initial guess's loop time [s]", 0, lo_open=True, example="24.0", default=24.0),

@@ -28,6 +28,7 @@ from uavwind.errors import ConfigError
 from uavwind.model.dynamics import Controls, FlightState, derivatives, wind_rates
 from uavwind.optimal.collocation import STATE, Transcription
 from uavwind.optimal.sparse import Block, SparseNLP
+from uavwind.wind.base import wind_key
 
 
 class Transcribed(NamedTuple):
@@ -77,19 +78,47 @@ def load_factor(aircraft):
 def min_shear_loop(problem) -> Transcribed:
     """Zhao's problem (module docstring) for ``problem`` (a ``simulation.problem.Problem``
     whose wind is the linear boundary layer), with its config's ``[optimal]`` settings; the
-    highest airspeed and load factor are the aircraft's (``v_max_fts``, ``load_factor_max``)."""
+    highest airspeed and load factor are the aircraft's (``v_max_fts``, ``load_factor_max``).
+    Globals: the loop time T and the shear beta (the objective)."""
     cfg = problem.config
     wind = cfg["wind"]
     if wind["model"] != "boundary_layer" or cfg["wind.boundary_layer"]["profile"] != "linear":
         raise ConfigError(f"{cfg.where('optimal', 'problem')}: [optimal] problem = 'min_shear_loop' needs the linear "
                           f"shear layer: [wind] model = \"boundary_layer\" with [wind.boundary_layer] profile = \"linear\" "
                           f"(this config flies {wind['model']!r})")
+    sc = problem.scales
+    return _loop(problem, shear=lambda p, g: p._replace(shear=g[1]), closed=True, turn=2 * math.pi,
+                 objective=lambda u, data: u[-1:],  # beta
+                 extra_bounds=([0.0], [sc.per_time(cfg["optimal"]["shear_max_per_s"])]),
+                 extra_guess=[sc.per_time(cfg["optimal"]["guess_shear_per_s"])])
+
+
+def max_gain_loop(problem) -> Transcribed:
+    """The periodic flight of greatest altitude gain per cycle, h(T) - h(0), in the
+    configured wind (any model; realization 0 of the base seed): V and gamma periodic, so
+    the gain is the energy height gained; Psi turned by ``[optimal] turn_deg``; with
+    ``[optimal] closed`` x and y back at the start (a loop), else free.  In still air and
+    straight (turn 0, not closed) it is the glide of least sink; above Zhao's beta* in his
+    shear, a loop that gains energy every cycle.  Globals: T only."""
+    cfg = problem.config
+    return _loop(problem, shear=None, closed=bool(cfg["optimal"]["closed"]), turn=math.radians(cfg["optimal"]["turn_deg"]),
+                 objective=None, extra_bounds=([], []), extra_guess=[])
+
+
+def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) -> Transcribed:
+    """The periodic-flight NLP both problems share: defects, load factor at every point, V
+    and gamma periodic, Psi turned by ``turn``, h(0) = 0 (and x, y, h back at 0 when
+    ``closed``).  ``shear``: how the extra global replaces the wind's parameter (``None``:
+    no extra global, the wind as configured); ``objective``: of the globals (``None``:
+    minus the altitude gain h(T) - h(0))."""
+    cfg = problem.config
     settings = _settings(cfg)
     sc, a = problem.scales, problem.model.aircraft
-    tr = Transcription(settings.method, settings.nodes, globals=2)  # T, beta
+    n_extra = len(extra_guess)
+    tr = Transcription(settings.method, settings.nodes, globals=1 + n_extra)
     wind_model = problem.components.wind_model
-    params = wind_model.realize(problem.model.wind, None)
-    rhs = point_mass(a, wind_model, params, lambda p, g: p._replace(shear=g[1]))
+    params = wind_model.realize(problem.model.wind, _wind_key(problem))
+    rhs = point_mass(a, wind_model, params, shear if shear is not None else (lambda p, g: p))
     last = (tr.points - 1) * tr.per_point
     ends = np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
 
@@ -98,8 +127,11 @@ def min_shear_loop(problem) -> Transcribed:
         return jnp.stack([s1[3] - s0[3], s1[5] - s0[5], s1[4] - s0[4]])  # V, gamma periodic; Psi turned
 
     groups = [tr.defects(rhs), tr.at_points(load_factor(a)), Block(periodic, ends)]
-    objective = Block(lambda u, data: u[1:2], tr.global_index()[None, :])  # beta
-    nlp = SparseNLP(tr.n, objective, groups)
+    if objective is not None:
+        goal = Block(objective, tr.global_index()[None, :])
+    else:  # minus the gain h(T) - h(0)
+        goal = Block(lambda u, data: -(u[tr.per_point + 2:tr.per_point + 3] - u[2:3]), ends)
+    nlp = SparseNLP(tr.n, goal, groups)
     # Bounds.
     big = sc.length(1e5)
     deg = math.radians
@@ -111,29 +143,32 @@ def min_shear_loop(problem) -> Transcribed:
     hi_control = [float(a.power_max), float(a.cl_max), float(a.bank_max)]
     lbz = np.tile(lo_state + lo_control, tr.points)
     ubz = np.tile(hi_state + hi_control, tr.points)
-    for j in (0, tr.points - 1):  # x, y, h back at the start
-        lbz[j * tr.per_point:j * tr.per_point + 3] = 0.0
-        ubz[j * tr.per_point:j * tr.per_point + 3] = 0.0
-    lbz = np.concatenate([lbz, [sc.time(settings.loop_time_s[0]), 0.0]])
-    ubz = np.concatenate([ubz, [sc.time(settings.loop_time_s[1]), sc.per_time(settings.shear_max_per_s)]])
+    lbz[:3] = ubz[:3] = 0.0  # the start is the origin
+    if closed:  # x, y, h back at the start
+        lbz[last:last + 3] = ubz[last:last + 3] = 0.0
+    lbz = np.concatenate([lbz, [sc.time(settings.loop_time_s[0])], extra_bounds[0]])
+    ubz = np.concatenate([ubz, [sc.time(settings.loop_time_s[1])], extra_bounds[1]])
     intervals = tr.nodes - 1
     lbg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, settings.load_factor_min),
-                          [0.0, 0.0, 2 * math.pi]])
+                          [0.0, 0.0, turn]])
     ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, cfg["aircraft"]["load_factor_max"]),
-                          [0.0, 0.0, 2 * math.pi]])
-    z0 = tr.pack(*_loop_guess(tr, sc, settings, a))
-    z0 = np.clip(z0, lbz, ubz)
+                          [0.0, 0.0, turn]])
+    states, controls = (_loop_guess if closed else _glide_guess)(tr, sc, a, turn)
+    z0 = np.clip(tr.pack(states, controls, [sc.time(settings.guess_loop_time_s), *extra_guess]), lbz, ubz)
 
     def decode(z):
         s, c, g = tr.unpack(np.asarray(z, float))
         t = tr.times(g[0])
-        return {
+        out = {
             "time_s": sc.to_seconds(t), "x_ft": sc.to_feet(s[:, 0]), "y_ft": sc.to_feet(s[:, 1]),
             "h_ft": sc.to_feet(s[:, 2]), "airspeed_fts": sc.to_fts(s[:, 3]), "heading_deg": np.degrees(s[:, 4]),
             "flight_path_deg": np.degrees(s[:, 5]), "power_hp": sc.to_hp(c[:, 0]), "lift_coefficient": c[:, 1],
             "bank_deg": np.degrees(c[:, 2]), "load_factor": float(a.rho_bar) * s[:, 3] ** 2 * c[:, 1],
-            "loop_time_s": float(sc.to_seconds(g[0])), "shear_per_s": float(g[1] / sc.time_s),
+            "loop_time_s": float(sc.to_seconds(g[0])),
+            "gain_ft": float(sc.to_feet(s[-1, 2] - s[0, 2])),
         }
+        out["shear_per_s"] = float(g[1] / sc.time_s) if n_extra else None  # min_shear_loop's objective
+        return out
 
     ac = cfg["aircraft"]
     bounds = {"load_factor": (settings.load_factor_min, ac["load_factor_max"]),
@@ -142,6 +177,11 @@ def min_shear_loop(problem) -> Transcribed:
               "flight_path_deg": (-settings.flight_path_max_deg, settings.flight_path_max_deg),
               "h_ft": tuple(settings.altitude_band_ft)}
     return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, decode, bounds, rhs)
+
+
+def _wind_key(problem):
+    """Realization 0 of the base seed, as a flight's (``wind.base.wind_key``)."""
+    return wind_key(problem.base_seed, 0)
 
 
 class _Settings(NamedTuple):
@@ -155,14 +195,13 @@ class _Settings(NamedTuple):
     heading_range_deg: list
     shear_max_per_s: float
     guess_loop_time_s: float
-    guess_shear_per_s: float
 
 
 def _settings(cfg) -> _Settings:
     return _Settings(**{k: cfg["optimal"][k] for k in _Settings._fields})
 
 
-def _loop_guess(tr: Transcription, sc, settings: _Settings, a):
+def _loop_guess(tr: Transcription, sc, a, turn):
     """yapss's guess for Zhao's loop: an ellipse 1,200 ft by 400 ft tilted up by 35 deg, at
     150 ft/s, C_L 0.5, bank 45 deg, Psi turning once (from -180 deg: the loop's south-going
     start), T and beta as set."""
@@ -175,7 +214,22 @@ def _loop_guess(tr: Transcription, sc, settings: _Settings, a):
                        -math.pi + theta, np.zeros_like(t)], axis=1)
     controls = np.stack([np.full_like(t, float(a.power_min)), np.full_like(t, 0.5), np.full_like(t, math.radians(45.0))],
                         axis=1)
-    return states, controls, [sc.time(settings.guess_loop_time_s), sc.per_time(settings.guess_shear_per_s)]
+    return states, controls
 
 
-PROBLEMS = {"min_shear_loop": min_shear_loop}
+def _glide_guess(tr: Transcription, sc, a, turn):
+    """A steady glide at the aircraft's reference (V_ref, its steady flight-path angle),
+    turning evenly by ``turn``."""
+    from uavwind.model.aircraft import reference_flight_path, v_ref
+
+    t = tr.times(sc.time(20.0))
+    v, gamma = float(v_ref(a)), float(reference_flight_path(a))
+    psi = turn * tr.times(1.0)
+    states = np.stack([np.zeros_like(t), v * t, v * np.sin(gamma) * t, np.full_like(t, v), psi, np.full_like(t, gamma)],
+                      axis=1)
+    controls = np.stack([np.full_like(t, float(a.power_min)), np.full_like(t, np.cos(gamma) / (float(a.rho_bar) * v ** 2)),
+                         np.zeros_like(t)], axis=1)
+    return states, controls
+
+
+PROBLEMS = {"min_shear_loop": min_shear_loop, "max_gain_loop": max_gain_loop}

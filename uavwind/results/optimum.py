@@ -43,8 +43,11 @@ class OptimalResult:
         problem: its name (``[optimal] problem``).
         status: IPOPT's return status; ``converged`` whether it met its tolerances.
         iterations, wall_s: IPOPT's iterations and the wall time of the solve [s].
-        shear_per_s: the least shear beta* [1/s] (min_shear_loop's objective).
+        shear_per_s: the least shear beta* [1/s] (min_shear_loop's objective; ``None`` for
+            the other problems).
         loop_time_s: the loop time T [s].
+        gain_ft: the altitude gained over the cycle, h(T) - h(0) [ft] (max_gain_loop's
+            objective; with V periodic, the energy height gained).
         trajectory: per collocation point, ``time_s`` and the ``VARIABLES``.
         bounds: ``{variable: (lowest, highest)}`` the problem imposed (dimensional).
         method, nodes: the transcription.
@@ -58,8 +61,9 @@ class OptimalResult:
     converged: bool
     iterations: int
     wall_s: float
-    shear_per_s: float
+    shear_per_s: float | None
     loop_time_s: float
+    gain_ft: float
     trajectory: dict[str, np.ndarray] = field(repr=False)
     bounds: dict[str, tuple] = field(repr=False)
     method: str = "hermite_simpson"
@@ -92,7 +96,10 @@ class OptimalResult:
         lines = [
             f"{self.problem}: {self.method}, {self.nodes} nodes ({points} points): {self.status} "
             f"in {self.iterations} iterations, {self.wall_s:.1f} s",
-            f"least shear beta* = {self.shear_per_s:.6f} 1/s; loop time {self.loop_time_s:.3f} s",
+            (f"least shear beta* = {self.shear_per_s:.6f} 1/s; loop time {self.loop_time_s:.3f} s"
+             if self.shear_per_s is not None else
+             f"altitude gain per cycle {self.gain_ft:+.3f} ft in {self.loop_time_s:.3f} s "
+             f"({self.gain_ft / self.loop_time_s:+.5f} ft/s)"),
             f"altitude {rng('h_ft', 0)} ft, airspeed {rng('airspeed_fts', 1)} ft/s, load factor {rng('load_factor', 2)}, "
             f"C_L {rng('lift_coefficient', 3)}, bank {rng('bank_deg', 1)} deg",
             "active constraints: " + (", ".join(f"{k} at {n} of {points} points" for k, n in active.items()) or "none"),
@@ -104,7 +111,7 @@ class OptimalResult:
     def to_dict(self) -> dict:
         return {"problem": self.problem, "status": self.status, "converged": self.converged,
                 "iterations": self.iterations, "wall_s": self.wall_s, "shear_per_s": self.shear_per_s,
-                "loop_time_s": self.loop_time_s, "method": self.method, "nodes": self.nodes,
+                "loop_time_s": self.loop_time_s, "gain_ft": self.gain_ft, "method": self.method, "nodes": self.nodes,
                 "active_constraints": self.active(), "bounds": {k: list(v) for k, v in self.bounds.items()},
                 "config": self.config, "versions": self.versions}
 

@@ -480,7 +480,9 @@ def optimum_figure(result, path_stem) -> list[Path]:
         if i < len(panels) - 1:
             a.tick_params(labelbottom=False)
     a.set_xlabel("time [s]")
-    fig.suptitle(f"{result.problem}: beta* = {result.shear_per_s:.5f} 1/s, loop {result.loop_time_s:.2f} s "
+    objective = (f"beta* = {result.shear_per_s:.5f} 1/s" if result.shear_per_s is not None
+                 else f"gain {result.gain_ft:+.2f} ft per cycle")
+    fig.suptitle(f"{result.problem}: {objective}, cycle {result.loop_time_s:.2f} s "
                  f"({result.method}, {result.nodes} nodes; dashed: bounds)", fontsize=10)
     fit_texts(fig)
     return _save(fig, path_stem)

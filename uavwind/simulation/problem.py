@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind import guidance, wind
+from uavwind.wind.base import wind_key  # noqa: F401  (the realizations' key, here beside sensor_key)
 from uavwind.config.validation import Config, component_names, component_table, flown_strategies
 from uavwind.guidance.base import GuidanceParams
 from uavwind.model import sensors
@@ -132,11 +133,6 @@ def normalize(cfg: Config) -> Problem:
     components = Components(wind_model, strategies[gd["strategy"]], sensor_model, sim["flight"],
                             unpowered=unpowered(a))
     return Problem(model, schedule, components, dtype, scales, int(cfg["wind"]["seed"]), cfg, strategies)
-
-
-def wind_key(base_seed: int, seed_index):
-    """The key of realization ``seed_index``: depends on (base seed, index) alone."""
-    return jax.random.fold_in(jax.random.key(base_seed), seed_index)
 
 
 def sensor_key(base_seed: int, seed_index):

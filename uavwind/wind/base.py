@@ -31,6 +31,11 @@ from uavwind.registry import Registry, no_rules
 from uavwind.trig import POLY_SINCOS_MAX
 
 
+def wind_key(base_seed: int, seed_index):
+    """The key of realization ``seed_index``: depends on (base seed, index) alone."""
+    return jax.random.fold_in(jax.random.key(base_seed), seed_index)
+
+
 def deterministic(spec, key=None):
     """``realize`` of a field without random parameters: the realization is the spec
     itself, whatever the key."""
