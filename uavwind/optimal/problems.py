@@ -94,12 +94,13 @@ def min_shear_loop(problem) -> Transcribed:
 
 
 def max_gain_loop(problem) -> Transcribed:
-    """The periodic flight of greatest altitude gain per cycle, h(T) - h(0), in the
-    configured wind (any model; realization 0 of the base seed): V and gamma periodic, so
-    the gain is the energy height gained; Psi turned by ``[optimal] turn_deg``; with
-    ``[optimal] closed`` x and y back at the start (a loop), else free.  In still air and
-    straight (turn 0, not closed) it is the glide of least sink; above Zhao's beta* in his
-    shear, a loop that gains energy every cycle.  Globals: T only."""
+    """The periodic flight of greatest energy-height gain per cycle, (h + V^2/(2g))(T) -
+    (h + V^2/(2g))(0), in the configured wind (any model; realization 0 of the base seed):
+    gamma periodic, Psi turned by ``[optimal] turn_deg``; with ``[optimal] closed`` x, y and
+    h back at the start (a loop over the ground, gaining airspeed), else V periodic and x,
+    y, h free (gaining height).  In still air and straight (turn 0, not closed) it is the
+    glide of least sink; above Zhao's beta* in his shear, a loop that gains energy every
+    cycle.  Globals: T only."""
     cfg = problem.config
     return _loop(problem, shear=None, closed=bool(cfg["optimal"]["closed"]), turn=math.radians(cfg["optimal"]["turn_deg"]),
                  objective=None, extra_bounds=([], []), extra_guess=[])
@@ -129,8 +130,12 @@ def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) ->
     groups = [tr.defects(rhs), tr.at_points(load_factor(a)), Block(periodic, ends)]
     if objective is not None:
         goal = Block(objective, tr.global_index()[None, :])
-    else:  # minus the gain h(T) - h(0)
-        goal = Block(lambda u, data: -(u[tr.per_point + 2:tr.per_point + 3] - u[2:3]), ends)
+    else:  # minus the energy-height gain (h + V^2 / 2)(T) - (h + V^2 / 2)(0), normalized
+        def goal_fn(u, data):
+            s0, s1 = u[:STATE], u[tr.per_point:tr.per_point + STATE]
+            return -jnp.stack([(s1[2] + 0.5 * s1[3] ** 2) - (s0[2] + 0.5 * s0[3] ** 2)])
+
+        goal = Block(goal_fn, ends)
     nlp = SparseNLP(tr.n, goal, groups)
     # Bounds.
     big = sc.length(1e5)
@@ -149,10 +154,12 @@ def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) ->
     lbz = np.concatenate([lbz, [sc.time(settings.loop_time_s[0])], extra_bounds[0]])
     ubz = np.concatenate([ubz, [sc.time(settings.loop_time_s[1])], extra_bounds[1]])
     intervals = tr.nodes - 1
+    # V periodic, except in a closed loop that may gain energy (its h is periodic: the gain is in V).
+    dv = np.inf if closed and objective is None else 0.0
     lbg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, settings.load_factor_min),
-                          [0.0, 0.0, turn]])
+                          [-dv, 0.0, turn]])
     ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, cfg["aircraft"]["load_factor_max"]),
-                          [0.0, 0.0, turn]])
+                          [dv, 0.0, turn]])
     states, controls = (_loop_guess if closed else _glide_guess)(tr, sc, a, turn)
     z0 = np.clip(tr.pack(states, controls, [sc.time(settings.guess_loop_time_s), *extra_guess]), lbz, ubz)
 
@@ -165,7 +172,7 @@ def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) ->
             "flight_path_deg": np.degrees(s[:, 5]), "power_hp": sc.to_hp(c[:, 0]), "lift_coefficient": c[:, 1],
             "bank_deg": np.degrees(c[:, 2]), "load_factor": float(a.rho_bar) * s[:, 3] ** 2 * c[:, 1],
             "loop_time_s": float(sc.to_seconds(g[0])),
-            "gain_ft": float(sc.to_feet(s[-1, 2] - s[0, 2])),
+            "gain_ft": float(sc.to_feet((s[-1, 2] + 0.5 * s[-1, 3] ** 2) - (s[0, 2] + 0.5 * s[0, 3] ** 2))),
         }
         out["shear_per_s"] = float(g[1] / sc.time_s) if n_extra else None  # min_shear_loop's objective
         return out

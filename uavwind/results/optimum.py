@@ -46,8 +46,8 @@ class OptimalResult:
         shear_per_s: the least shear beta* [1/s] (min_shear_loop's objective; ``None`` for
             the other problems).
         loop_time_s: the loop time T [s].
-        gain_ft: the altitude gained over the cycle, h(T) - h(0) [ft] (max_gain_loop's
-            objective; with V periodic, the energy height gained).
+        gain_ft: the energy height h + V^2/(2g) gained over the cycle [ft] (max_gain_loop's
+            objective).
         trajectory: per collocation point, ``time_s`` and the ``VARIABLES``.
         bounds: ``{variable: (lowest, highest)}`` the problem imposed (dimensional).
         method, nodes: the transcription.
@@ -98,7 +98,7 @@ class OptimalResult:
             f"in {self.iterations} iterations, {self.wall_s:.1f} s",
             (f"least shear beta* = {self.shear_per_s:.6f} 1/s; loop time {self.loop_time_s:.3f} s"
              if self.shear_per_s is not None else
-             f"altitude gain per cycle {self.gain_ft:+.3f} ft in {self.loop_time_s:.3f} s "
+             f"energy-height gain per cycle {self.gain_ft:+.3f} ft in {self.loop_time_s:.3f} s "
              f"({self.gain_ft / self.loop_time_s:+.5f} ft/s)"),
             f"altitude {rng('h_ft', 0)} ft, airspeed {rng('airspeed_fts', 1)} ft/s, load factor {rng('load_factor', 2)}, "
             f"C_L {rng('lift_coefficient', 3)}, bank {rng('bank_deg', 1)} deg",
