@@ -10,10 +10,14 @@ n = rho_bar V^2 C_L (NOTES 1: lift / (m g) in these units) within its range at e
 point; the bounds of the aircraft (C_L, bank, power) and of the problem (airspeed,
 flight-path angle, altitude band, loop time).
 
+``max_gain_loop`` keeps the configured wind and maximizes the energy height a periodic
+flight gains per cycle (``max_gain_loop``'s docstring): in still air and straight, the
+least-sink glide; above beta* in Zhao's shear, a loop that gains energy.
+
 Everything is in the normalized units of ``model.normalization``: the equations are
 ``model.dynamics.derivatives`` with the configured wind model's ``sample`` (the vector, the
-gradient and the rate), exactly as a flight integrates them; only the shear of the wind's
-parameters is replaced by the decision variable.
+gradient and the rate), exactly as a flight integrates them; in Zhao's problem only the
+shear of the wind's parameters is replaced by the decision variable.
 """
 
 from __future__ import annotations
