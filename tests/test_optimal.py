@@ -107,6 +107,29 @@ def test_in_still_air_the_best_periodic_glide_is_the_least_sink_and_a_uniform_wi
     np.testing.assert_allclose(windy.trajectory["airspeed_fts"], calm.trajectory["airspeed_fts"], rtol=1e-6)
 
 
+def test_the_energy_a_window_offers_is_no_worse_than_trim_and_its_replay_agrees():
+    """window_energy in still air, ending in the flight condition it began in: trim flight
+    is feasible, so the optimum's mean energy-corrected power is at most the trim power;
+    and the RK4 replay of its controls measures the same power (the mesh resolves it)."""
+    from uavwind.model.aircraft import trim_power
+
+    ov = {"optimal.problem": "window_energy", "wind.model": "none", "optimal.nodes": 31,
+          "optimal.altitude_band_ft": [-1000.0, 1000.0]}
+    r = api.optimize(CONFIGS / "scaneagle.toml", ov)
+    assert r.converged
+    prob = api.problem(CONFIGS / "scaneagle.toml", ov)
+    trim = float(trim_power(prob.model.aircraft))
+    assert r.energy_corrected_power <= trim * (1 + 1e-6)
+    tp, z = r.transcribed, r.solution.z
+    rep = optimal.replay(tp, z, prob.scales.time(0.02))
+    s, c, g = tp.transcription.unpack(z)
+    power = np.interp(rep.times, tp.transcription.times(g[0]), c[:, 0])
+    v, gamma, t = rep.states[:, 3], rep.states[:, 5], rep.times
+    mean = lambda y: np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)) / t[-1]
+    flown = mean(power) - mean(v * np.sin(gamma)) - 0.5 * (v[-1] ** 2 - v[0] ** 2) / t[-1]  # flight.py's measure
+    assert flown == pytest.approx(r.energy_corrected_power, rel=5e-3)
+
+
 @functools.lru_cache(maxsize=None)  # each compiled once, for both tests below
 def _small(method):
     """A 5-node transcription of Zhao's problem and a random point near its guess."""

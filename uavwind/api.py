@@ -156,6 +156,9 @@ def optimize(config, overrides: Mapping[str, Any] | None = None, *, out=None, ve
         problem=settings["problem"], status=solution.status, converged=solution.success, iterations=solution.iterations,
         wall_s=solution.wall_s, shear_per_s=decoded.pop("shear_per_s"), loop_time_s=decoded.pop("loop_time_s"),
         gain_ft=decoded.pop("gain_ft"),
+        energy_corrected_power=solution.objective if settings["problem"] == "window_energy" else None,
+        energy_corrected_power_hp=(float(prob.scales.to_hp(solution.objective))
+                                   if settings["problem"] == "window_energy" else None),
         trajectory=decoded, bounds=transcribed.bounds, method=settings["method"], nodes=settings["nodes"],
         config=cfg.to_dict(), versions=versions(), transcribed=transcribed, solution=solution)
     if out is not None and result.converged:

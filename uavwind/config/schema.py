@@ -234,8 +234,9 @@ CORE: dict[str, dict[str, Key]] = {
     },
     "optimal": {
         "problem": choice("optimal-control problem of `uavwind optimize`: min_shear_loop (Zhao's least shear of a "
-                          "closed energy-neutral loop in the linear boundary layer) or max_gain_loop (the periodic "
-                          "flight of greatest altitude gain per cycle in the configured wind)", lambda: list(OPTIMAL_PROBLEMS),
+                          "closed energy-neutral loop in the linear boundary layer), max_gain_loop (the periodic "
+                          "flight of greatest energy-height gain per cycle in the configured wind) or window_energy "
+                          "(the least mean energy-corrected power over a window from the flight's initial state)", lambda: list(OPTIMAL_PROBLEMS),
                           example='"min_shear_loop"', default="min_shear_loop"),
         "method": choice("collocation: hermite_simpson (4th order) or trapezoidal (2nd order)",
                          lambda: list(COLLOCATION_METHODS), example='"hermite_simpson"', default="hermite_simpson"),
@@ -251,6 +252,11 @@ CORE: dict[str, dict[str, Key]] = {
                                   "aircraft.load_factor_max)", example="-2.0", default=-2.0),
         "heading_range_deg": interval("[lowest, highest] heading along the optimum [deg]", example="[-225.0, 225.0]",
                                       default=[-225.0, 225.0]),
+        "window_s": number("window_energy: the window T [s] over which the energy a field offers is taken", 0,
+                           lo_open=True, example="60.0", default=60.0),
+        "terminal": choice('window_energy: "free" (any final state), "energy_neutral" (h + V^2/(2g) back at its '
+                           'initial value) or "steady" (V and gamma back at their initial values)',
+                           lambda: ["free", "energy_neutral", "steady"], example='"steady"', default="steady"),
         "turn_deg": number("max_gain_loop: the heading turned per cycle [deg] (0: straight; min_shear_loop: 360)",
                            example="360.0", default=360.0),
         "closed": boolean("max_gain_loop: x and y back at the start (a loop over the ground; min_shear_loop: true)",

@@ -110,6 +110,69 @@ def max_gain_loop(problem) -> Transcribed:
                  objective=None, extra_bounds=([], []), extra_guess=[])
 
 
+def window_energy(problem) -> Transcribed:
+    """The energy a field offers over a window (issue #27, 2b): from the flight's initial
+    state (``FlightState`` of ``problem.model.initial``: the origin, the configured heading,
+    V_ref plus the offset, the reference flight path), over ``[optimal] window_s``, the
+    least mean energy-corrected power (int P dt - Delta(V^2/2) - int V sin(gamma) dt) / T,
+    a flight's own measure (``simulation.flight``), in the configured wind (realization 0).
+    ``[optimal] terminal``: ``"free"``; ``"energy_neutral"`` (h + V^2/(2g) back at its
+    initial value); or ``"steady"`` (V and gamma back at their initial values: the window
+    ends in the flight condition it began in).  A free end rewards an unsustainable final
+    state (in still air a low-lift arc beats trim power over a minute), so a bound on
+    strategies needs one of the others.  For a glider (P = 0) the objective is minus the
+    energy-height rate."""
+    from uavwind.trig import sincos
+
+    cfg = problem.config
+    settings = _settings(cfg)
+    sc, a = problem.scales, problem.model.aircraft
+    tr = Transcription(settings.method, settings.nodes, globals=1)
+    wind_model = problem.components.wind_model
+    rhs = point_mass(a, wind_model, wind_model.realize(problem.model.wind, _wind_key(problem)), lambda p, g: p)
+    last = (tr.points - 1) * tr.per_point
+    ends = np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
+    # Mean over the window: the transcription's own quadrature (trapezoid, or Simpson on the
+    # interleaved nodes and midpoints), weights summing to 1.
+    if tr.stride == 1:
+        weights = np.r_[0.5, np.ones(tr.points - 2), 0.5] / (tr.nodes - 1)
+    else:
+        weights = np.r_[1.0, np.tile([4.0, 2.0], tr.nodes - 1)[:-1], 1.0] / (6.0 * (tr.nodes - 1))
+    pointwise = Block(lambda u, w: w[:1] * (u[2:3] - u[0:1] * sincos(u[1:2])[0]),  # w (P - V sin gamma)
+                      tr.point_index(np.arange(tr.points))[:, [3, 5, 6]], weights[:, None])
+    speed_change = Block(lambda u, data: -(0.5 * (u[1:2] ** 2 - u[0:1] ** 2)) / u[2:3],  # - Delta(V^2/2) / T
+                         np.array([[3, last + 3, tr.global_index()[0]]]))
+    groups = [tr.defects(rhs), tr.at_points(load_factor(a))]
+    terminal = cfg["optimal"]["terminal"]
+    if terminal == "energy_neutral":
+        groups.append(Block(lambda u, data: jnp.stack([(u[tr.per_point + 2] + 0.5 * u[tr.per_point + 3] ** 2)
+                                                       - (u[2] + 0.5 * u[3] ** 2)]), ends))
+    elif terminal == "steady":  # the flight condition it started in: V and gamma
+        groups.append(Block(lambda u, data: jnp.stack([u[tr.per_point + 3] - u[3], u[tr.per_point + 5] - u[5]]), ends))
+    rows = {"free": 0, "energy_neutral": 1, "steady": 2}[terminal]
+    nlp = SparseNLP(tr.n, [pointwise, speed_change], groups)
+    lbz, ubz = _point_bounds(tr, sc, a, settings)
+    start = problem.model.initial
+    initial = np.r_[np.asarray(start.position, float), float(start.airspeed), float(start.heading), float(start.flight_path)]
+    lbz[:STATE] = ubz[:STATE] = initial
+    window = sc.time(cfg["optimal"]["window_s"])
+    lbz = np.concatenate([lbz, [window]])
+    ubz = np.concatenate([ubz, [window]])
+    intervals = tr.nodes - 1
+    lbg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, settings.load_factor_min), np.zeros(rows)])
+    ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, cfg["aircraft"]["load_factor_max"]),
+                          np.zeros(rows)])
+    t = tr.times(window)
+    v, psi, gamma = initial[3], initial[4], initial[5]
+    states = np.stack([v * np.cos(gamma) * np.sin(psi) * t, v * np.cos(gamma) * np.cos(psi) * t, v * np.sin(gamma) * t,
+                       np.full_like(t, v), np.full_like(t, psi), np.full_like(t, gamma)], axis=1)
+    controls = np.stack([np.full_like(t, 0.5 * (float(a.power_min) + float(a.power_max))),
+                         np.full_like(t, np.cos(gamma) / (float(a.rho_bar) * v ** 2)), np.zeros_like(t)], axis=1)
+    z0 = np.clip(tr.pack(states, controls, [window]), lbz, ubz)
+    decode = _decoder(tr, sc, a, extra=False)
+    return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, decode, _bounds(cfg, settings), rhs)
+
+
 def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) -> Transcribed:
     """The periodic-flight NLP both problems share: defects, load factor at every point, V
     and gamma periodic, Psi turned by ``turn``, h(0) = 0 (and x, y, h back at 0 when
@@ -141,17 +204,7 @@ def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) ->
 
         goal = Block(goal_fn, ends)
     nlp = SparseNLP(tr.n, goal, groups)
-    # Bounds.
-    big = sc.length(1e5)
-    deg = math.radians
-    lo_state = [-big, -big, sc.length(settings.altitude_band_ft[0]), sc.speed(settings.airspeed_min_fts),
-                deg(settings.heading_range_deg[0]), -deg(settings.flight_path_max_deg)]
-    hi_state = [big, big, sc.length(settings.altitude_band_ft[1]), float(a.v_max),
-                deg(settings.heading_range_deg[1]), deg(settings.flight_path_max_deg)]
-    lo_control = [float(a.power_min), float(a.cl_min), -float(a.bank_max)]
-    hi_control = [float(a.power_max), float(a.cl_max), float(a.bank_max)]
-    lbz = np.tile(lo_state + lo_control, tr.points)
-    ubz = np.tile(hi_state + hi_control, tr.points)
+    lbz, ubz = _point_bounds(tr, sc, a, settings)
     lbz[:3] = ubz[:3] = 0.0  # the start is the origin
     if closed:  # x, y, h back at the start
         lbz[last:last + 3] = ubz[last:last + 3] = 0.0
@@ -167,27 +220,50 @@ def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) ->
     states, controls = (_loop_guess if closed else _glide_guess)(tr, sc, a, turn)
     z0 = np.clip(tr.pack(states, controls, [sc.time(settings.guess_loop_time_s), *extra_guess]), lbz, ubz)
 
+    return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, _decoder(tr, sc, a, extra=bool(n_extra)), _bounds(cfg, settings), rhs)
+
+
+def _point_bounds(tr: Transcription, sc, a, settings):
+    """(lbz, ubz) of every point's state and controls (the globals' bounds appended by the
+    caller): the aircraft's C_L, bank, power and V_max, the problem's lowest airspeed,
+    |gamma|, altitude band and heading range; x and y unbounded (1e5 ft)."""
+    big = sc.length(1e5)
+    deg = math.radians
+    lo_state = [-big, -big, sc.length(settings.altitude_band_ft[0]), sc.speed(settings.airspeed_min_fts),
+                deg(settings.heading_range_deg[0]), -deg(settings.flight_path_max_deg)]
+    hi_state = [big, big, sc.length(settings.altitude_band_ft[1]), float(a.v_max),
+                deg(settings.heading_range_deg[1]), deg(settings.flight_path_max_deg)]
+    lo_control = [float(a.power_min), float(a.cl_min), -float(a.bank_max)]
+    hi_control = [float(a.power_max), float(a.cl_max), float(a.bank_max)]
+    return np.tile(lo_state + lo_control, tr.points), np.tile(hi_state + hi_control, tr.points)
+
+
+def _decoder(tr: Transcription, sc, a, extra: bool):
+    """``z -> {name: values}`` in dimensional units; ``extra``: the second global is the shear."""
+
     def decode(z):
         s, c, g = tr.unpack(np.asarray(z, float))
         t = tr.times(g[0])
-        out = {
+        energy = s[:, 2] + 0.5 * s[:, 3] ** 2  # h + V^2 / (2 g), normalized
+        return {
             "time_s": sc.to_seconds(t), "x_ft": sc.to_feet(s[:, 0]), "y_ft": sc.to_feet(s[:, 1]),
             "h_ft": sc.to_feet(s[:, 2]), "airspeed_fts": sc.to_fts(s[:, 3]), "heading_deg": np.degrees(s[:, 4]),
             "flight_path_deg": np.degrees(s[:, 5]), "power_hp": sc.to_hp(c[:, 0]), "lift_coefficient": c[:, 1],
             "bank_deg": np.degrees(c[:, 2]), "load_factor": float(a.rho_bar) * s[:, 3] ** 2 * c[:, 1],
-            "loop_time_s": float(sc.to_seconds(g[0])),
-            "gain_ft": float(sc.to_feet((s[-1, 2] + 0.5 * s[-1, 3] ** 2) - (s[0, 2] + 0.5 * s[0, 3] ** 2))),
+            "loop_time_s": float(sc.to_seconds(g[0])), "gain_ft": float(sc.to_feet(energy[-1] - energy[0])),
+            "shear_per_s": float(g[1] / sc.time_s) if extra else None,  # min_shear_loop's objective
         }
-        out["shear_per_s"] = float(g[1] / sc.time_s) if n_extra else None  # min_shear_loop's objective
-        return out
 
+    return decode
+
+
+def _bounds(cfg, settings) -> dict:
     ac = cfg["aircraft"]
-    bounds = {"load_factor": (settings.load_factor_min, ac["load_factor_max"]),
-              "lift_coefficient": (ac["cl_min"], ac["cl_max"]), "bank_deg": (-ac["bank_max_deg"], ac["bank_max_deg"]),
-              "airspeed_fts": (settings.airspeed_min_fts, ac["v_max_fts"]),
-              "flight_path_deg": (-settings.flight_path_max_deg, settings.flight_path_max_deg),
-              "h_ft": tuple(settings.altitude_band_ft)}
-    return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, decode, bounds, rhs)
+    return {"load_factor": (settings.load_factor_min, ac["load_factor_max"]),
+            "lift_coefficient": (ac["cl_min"], ac["cl_max"]), "bank_deg": (-ac["bank_max_deg"], ac["bank_max_deg"]),
+            "airspeed_fts": (settings.airspeed_min_fts, ac["v_max_fts"]),
+            "flight_path_deg": (-settings.flight_path_max_deg, settings.flight_path_max_deg),
+            "h_ft": tuple(settings.altitude_band_ft)}
 
 
 def _wind_key(problem):
@@ -243,4 +319,4 @@ def _glide_guess(tr: Transcription, sc, a, turn):
     return states, controls
 
 
-PROBLEMS = {"min_shear_loop": min_shear_loop, "max_gain_loop": max_gain_loop}
+PROBLEMS = {"min_shear_loop": min_shear_loop, "max_gain_loop": max_gain_loop, "window_energy": window_energy}

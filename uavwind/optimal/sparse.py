@@ -78,8 +78,8 @@ def _sizes(blocks, z0):
 
 
 class SparseNLP:
-    """min f(z) subject to bounds on g(z), from ``objective`` (one block of one value) and
-    the constraint ``groups`` (module docstring).
+    """min f(z) subject to bounds on g(z), from ``objective`` (blocks of one value each,
+    summed: one ``Block`` or a list of them) and the constraint ``groups`` (module docstring).
 
     Attributes:
         n: number of decision variables.
@@ -97,7 +97,7 @@ class SparseNLP:
         self.groups = list(groups)
         self.sizes = _sizes(self.groups, z0)
         self.m = int(sum(s * g.index.shape[0] for s, g in zip(self.sizes, self.groups)))
-        self._objective = objective
+        self._objective = [objective] if isinstance(objective, Block) else list(objective)
         # Jacobian: block b of group g has rows offset_g + b m_g + i, columns index[b, j].
         rows, cols, offset = [], [], 0
         for size, g in zip(self.sizes, self.groups):
@@ -109,7 +109,7 @@ class SparseNLP:
         self.jacobian_pattern = _pattern((self.m, n), np.concatenate(rows), np.concatenate(cols))
         # Hessian: the objective's block, then each group's, upper triangle of z x z.
         rows, cols = [], []
-        for g in [objective, *self.groups]:
+        for g in [*self._objective, *self.groups]:
             nb, nl = g.index.shape
             rows.append(np.broadcast_to(g.index[:, :, None], (nb, nl, nl)).ravel())
             cols.append(np.broadcast_to(g.index[:, None, :], (nb, nl, nl)).ravel())
@@ -122,8 +122,7 @@ class SparseNLP:
         self.hessian = jax.jit(self._hessian_values)
 
     def _objective_value(self, z):
-        o = self._objective
-        return o.function(z[o.index[0]], o.constants()[0])[0]
+        return sum(jnp.sum(jax.vmap(o.function)(z[o.index], o.constants())[:, 0]) for o in self._objective)
 
     def _constraint_values(self, z):
         return jnp.concatenate([jax.vmap(g.function)(z[g.index], g.constants()).ravel() for g in self.groups])
@@ -135,8 +134,9 @@ class SparseNLP:
 
     def _hessian_values(self, z, sigma, lam):
         parts, offset = [], 0
-        o = self._objective
-        parts.append(sigma * jax.hessian(lambda u: o.function(u, o.constants()[0])[0])(z[o.index[0]]).ravel())
+        for o in self._objective:
+            term = jax.hessian(lambda u, d, f=o.function: f(u, d)[0])
+            parts.append(sigma * jax.vmap(term)(z[o.index], o.constants()).ravel())
         for size, g in zip(self.sizes, self.groups):
             nb = g.index.shape[0]
             weights = lam[offset:offset + nb * size].reshape(nb, size)

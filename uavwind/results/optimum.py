@@ -46,8 +46,10 @@ class OptimalResult:
         shear_per_s: the least shear beta* [1/s] (min_shear_loop's objective; ``None`` for
             the other problems).
         loop_time_s: the loop time T [s].
-        gain_ft: the energy height h + V^2/(2g) gained over the cycle [ft] (max_gain_loop's
-            objective).
+        gain_ft: the energy height h + V^2/(2g) gained over the cycle or window [ft]
+            (max_gain_loop's objective).
+        energy_corrected_power: window_energy's objective, the least mean energy-corrected
+            power (normalized by m g V_n; ``None`` for the other problems); ``_hp`` in hp.
         trajectory: per collocation point, ``time_s`` and the ``VARIABLES``.
         bounds: ``{variable: (lowest, highest)}`` the problem imposed (dimensional).
         method, nodes: the transcription.
@@ -70,6 +72,8 @@ class OptimalResult:
     nodes: int = 0
     config: dict = field(default_factory=dict, repr=False)
     versions: dict = field(default_factory=dict, repr=False)
+    energy_corrected_power: float | None = None
+    energy_corrected_power_hp: float | None = None
     transcribed: Any = field(default=None, repr=False, compare=False)
     solution: Any = field(default=None, repr=False, compare=False)
 
@@ -96,10 +100,7 @@ class OptimalResult:
         lines = [
             f"{self.problem}: {self.method}, {self.nodes} nodes ({points} points): {self.status} "
             f"in {self.iterations} iterations, {self.wall_s:.1f} s",
-            (f"least shear beta* = {self.shear_per_s:.6f} 1/s; loop time {self.loop_time_s:.3f} s"
-             if self.shear_per_s is not None else
-             f"energy-height gain per cycle {self.gain_ft:+.3f} ft in {self.loop_time_s:.3f} s "
-             f"({self.gain_ft / self.loop_time_s:+.5f} ft/s)"),
+            self._objective_line(),
             f"altitude {rng('h_ft', 0)} ft, airspeed {rng('airspeed_fts', 1)} ft/s, load factor {rng('load_factor', 2)}, "
             f"C_L {rng('lift_coefficient', 3)}, bank {rng('bank_deg', 1)} deg",
             "active constraints: " + (", ".join(f"{k} at {n} of {points} points" for k, n in active.items()) or "none"),
@@ -108,10 +109,21 @@ class OptimalResult:
             lines.insert(0, f"NOT CONVERGED ({self.status}): no optimum; nothing below is a result")
         return "\n".join(lines)
 
+    def _objective_line(self) -> str:
+        if self.shear_per_s is not None:
+            return f"least shear beta* = {self.shear_per_s:.6f} 1/s; loop time {self.loop_time_s:.3f} s"
+        rate = f"energy-height change {self.gain_ft:+.3f} ft in {self.loop_time_s:.3f} s ({self.gain_ft / self.loop_time_s:+.5f} ft/s)"
+        if self.energy_corrected_power is not None:
+            return (f"least mean energy-corrected power {self.energy_corrected_power:.6f} (normalized) = "
+                    f"{self.energy_corrected_power_hp:.4f} hp over the window; {rate}")
+        return "greatest per cycle: " + rate
+
     def to_dict(self) -> dict:
         return {"problem": self.problem, "status": self.status, "converged": self.converged,
                 "iterations": self.iterations, "wall_s": self.wall_s, "shear_per_s": self.shear_per_s,
-                "loop_time_s": self.loop_time_s, "gain_ft": self.gain_ft, "method": self.method, "nodes": self.nodes,
+                "loop_time_s": self.loop_time_s, "gain_ft": self.gain_ft,
+                "energy_corrected_power": self.energy_corrected_power,
+                "energy_corrected_power_hp": self.energy_corrected_power_hp, "method": self.method, "nodes": self.nodes,
                 "active_constraints": self.active(), "bounds": {k: list(v) for k, v in self.bounds.items()},
                 "config": self.config, "versions": self.versions}
 

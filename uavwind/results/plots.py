@@ -481,7 +481,8 @@ def optimum_figure(result, path_stem) -> list[Path]:
             a.tick_params(labelbottom=False)
     a.set_xlabel("time [s]")
     objective = (f"beta* = {result.shear_per_s:.5f} 1/s" if result.shear_per_s is not None
-                 else f"gain {result.gain_ft:+.2f} ft per cycle")
+                 else f"mean energy-corrected power {result.energy_corrected_power_hp:.4f} hp"
+                 if result.energy_corrected_power is not None else f"gain {result.gain_ft:+.2f} ft per cycle")
     fig.suptitle(f"{result.problem}: {objective}, cycle {result.loop_time_s:.2f} s "
                  f"({result.method}, {result.nodes} nodes; dashed: bounds)", fontsize=10)
     fit_texts(fig)
