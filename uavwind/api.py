@@ -134,17 +134,13 @@ def optimize(config, overrides: Mapping[str, Any] | None = None, *, out=None, ve
     Returns:
         an ``OptimalResult`` (``converged`` False: IPOPT's status says why; nothing written).
     """
-    from pathlib import Path
-
     from uavwind import optimal
     from uavwind.results import optimum, plots
     from uavwind.runtime import versions
 
     prob = problem(config, overrides, **sections)
     if out is not None:
-        out = Path(out)
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):  # before the solve, not after it
-            raise optimum.OutputError(f"--out {out}: exists and is not an empty directory; name a new one")
+        out = optimum.check_out(out)  # before the solve, not after it
     cfg = prob.config
     settings = cfg["optimal"]
     transcribed = optimal.PROBLEMS[settings["problem"]](prob)

@@ -109,6 +109,10 @@ class Scales:
     def to_fts(self, v):
         return v * self.speed_fts
 
+    def to_per_second(self, rate):
+        """A normalized rate (per V_n/g) in 1/s: the inverse of ``per_time``."""
+        return rate / self.time_s
+
     def to_hp(self, power):
         return power * self.power_ft_lbf_s / FT_LBF_PER_S_PER_HP
 

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind.errors import ConfigError
+from uavwind.model.aircraft import level_lift_coefficient, load_factor, reference_flight_path, v_ref
 from uavwind.model.dynamics import Controls, FlightState, derivatives, wind_rates
 from uavwind.optimal.collocation import STATE, Transcription
 from uavwind.optimal.sparse import Block, SparseNLP
@@ -74,9 +75,14 @@ def point_mass(aircraft, wind_model, wind_params, parameters: Callable[[Any, Any
     return rhs
 
 
-def load_factor(aircraft):
-    """n = L / (m g) = rho_bar V^2 C_L at a point (``derivatives``: rho_bar V C_L is n / V)."""
-    return lambda s, c: jnp.stack([aircraft.rho_bar * s[3] ** 2 * c[1]])
+def load_factor_at(aircraft):
+    """``aircraft.load_factor`` (n = rho_bar V^2 C_L) at a point, as a path constraint."""
+    return lambda s, c: jnp.stack([load_factor(aircraft, s[3], c[1])])
+
+
+def energy_height(s):
+    """h + V^2 / (2 g) of a state (normalized by V_n^2 / g)."""
+    return s[..., 2] + 0.5 * s[..., 3] ** 2
 
 
 def min_shear_loop(problem) -> Transcribed:
@@ -106,7 +112,7 @@ def max_gain_loop(problem) -> Transcribed:
     glide of least sink; above Zhao's beta* in his shear, a loop that gains energy every
     cycle.  Globals: T only."""
     cfg = problem.config
-    return _loop(problem, shear=None, closed=bool(cfg["optimal"]["closed"]), turn=math.radians(cfg["optimal"]["turn_deg"]),
+    return _loop(problem, shear=None, closed=bool(cfg["optimal"]["closed"]), turn=problem.scales.angle(cfg["optimal"]["turn_deg"]),
                  objective=None, extra_bounds=([], []), extra_guess=[])
 
 
@@ -124,14 +130,7 @@ def window_energy(problem) -> Transcribed:
     energy-height rate."""
     from uavwind.trig import sincos
 
-    cfg = problem.config
-    settings = _settings(cfg)
-    sc, a = problem.scales, problem.model.aircraft
-    tr = Transcription(settings.method, settings.nodes, globals=1)
-    wind_model = problem.components.wind_model
-    rhs = point_mass(a, wind_model, wind_model.realize(problem.model.wind, _wind_key(problem)), lambda p, g: p)
-    last = (tr.points - 1) * tr.per_point
-    ends = np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
+    cfg, settings, sc, a, tr, rhs, last, ends = _setup(problem, 1, lambda p, g: p)
     # Mean over the window: the transcription's own quadrature (trapezoid, or Simpson on the
     # interleaved nodes and midpoints), weights summing to 1.
     if tr.stride == 1:
@@ -142,11 +141,11 @@ def window_energy(problem) -> Transcribed:
                       tr.point_index(np.arange(tr.points))[:, [3, 5, 6]], weights[:, None])
     speed_change = Block(lambda u, data: -(0.5 * (u[1:2] ** 2 - u[0:1] ** 2)) / u[2:3],  # - Delta(V^2/2) / T
                          np.array([[3, last + 3, tr.global_index()[0]]]))
-    groups = [tr.defects(rhs), tr.at_points(load_factor(a))]
+    groups = [tr.defects(rhs), tr.at_points(load_factor_at(a))]
     terminal = cfg["optimal"]["terminal"]
     if terminal == "energy_neutral":
-        groups.append(Block(lambda u, data: jnp.stack([(u[tr.per_point + 2] + 0.5 * u[tr.per_point + 3] ** 2)
-                                                       - (u[2] + 0.5 * u[3] ** 2)]), ends))
+        groups.append(Block(lambda u, data: jnp.stack([energy_height(u[tr.per_point:tr.per_point + STATE])
+                                                       - energy_height(u[:STATE])]), ends))
     elif terminal == "steady":  # the flight condition it started in: V and gamma
         groups.append(Block(lambda u, data: jnp.stack([u[tr.per_point + 3] - u[3], u[tr.per_point + 5] - u[5]]), ends))
     rows = {"free": 0, "energy_neutral": 1, "steady": 2}[terminal]
@@ -167,7 +166,7 @@ def window_energy(problem) -> Transcribed:
     states = np.stack([v * np.cos(gamma) * np.sin(psi) * t, v * np.cos(gamma) * np.cos(psi) * t, v * np.sin(gamma) * t,
                        np.full_like(t, v), np.full_like(t, psi), np.full_like(t, gamma)], axis=1)
     controls = np.stack([np.full_like(t, 0.5 * (float(a.power_min) + float(a.power_max))),
-                         np.full_like(t, np.cos(gamma) / (float(a.rho_bar) * v ** 2)), np.zeros_like(t)], axis=1)
+                         np.full_like(t, np.cos(gamma) * float(level_lift_coefficient(a, v))), np.zeros_like(t)], axis=1)
     z0 = np.clip(tr.pack(states, controls, [window]), lbz, ubz)
     decode = _decoder(tr, sc, a, extra=False)
     return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, decode, _bounds(cfg, settings), rhs)
@@ -179,28 +178,20 @@ def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) ->
     ``closed``).  ``shear``: how the extra global replaces the wind's parameter (``None``:
     no extra global, the wind as configured); ``objective``: of the globals (``None``:
     minus the altitude gain h(T) - h(0))."""
-    cfg = problem.config
-    settings = _settings(cfg)
-    sc, a = problem.scales, problem.model.aircraft
     n_extra = len(extra_guess)
-    tr = Transcription(settings.method, settings.nodes, globals=1 + n_extra)
-    wind_model = problem.components.wind_model
-    params = wind_model.realize(problem.model.wind, _wind_key(problem))
-    rhs = point_mass(a, wind_model, params, shear if shear is not None else (lambda p, g: p))
-    last = (tr.points - 1) * tr.per_point
-    ends = np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
+    cfg, settings, sc, a, tr, rhs, last, ends = _setup(problem, 1 + n_extra, shear if shear is not None else (lambda p, g: p))
 
     def periodic(u, data):
         s0, s1 = u[:STATE], u[tr.per_point:tr.per_point + STATE]
         return jnp.stack([s1[3] - s0[3], s1[5] - s0[5], s1[4] - s0[4]])  # V, gamma periodic; Psi turned
 
-    groups = [tr.defects(rhs), tr.at_points(load_factor(a)), Block(periodic, ends)]
+    groups = [tr.defects(rhs), tr.at_points(load_factor_at(a)), Block(periodic, ends)]
     if objective is not None:
         goal = Block(objective, tr.global_index()[None, :])
     else:  # minus the energy-height gain (h + V^2 / 2)(T) - (h + V^2 / 2)(0), normalized
         def goal_fn(u, data):
             s0, s1 = u[:STATE], u[tr.per_point:tr.per_point + STATE]
-            return -jnp.stack([(s1[2] + 0.5 * s1[3] ** 2) - (s0[2] + 0.5 * s0[3] ** 2)])
+            return -jnp.stack([energy_height(s1) - energy_height(s0)])
 
         goal = Block(goal_fn, ends)
     nlp = SparseNLP(tr.n, goal, groups)
@@ -223,12 +214,28 @@ def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) ->
     return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, _decoder(tr, sc, a, extra=bool(n_extra)), _bounds(cfg, settings), rhs)
 
 
+def _setup(problem, globals_: int, parameters):
+    """What every problem starts from: ``(config, settings, scales, aircraft, transcription,
+    rhs, position of the last point in z, the (1, 2 per_point) index of the first and last
+    points)``; the wind is realization 0 of the base seed, its parameters mapped by
+    ``parameters(wind_params, globals)``."""
+    cfg = problem.config
+    settings = _settings(cfg)
+    sc, a = problem.scales, problem.model.aircraft
+    tr = Transcription(settings.method, settings.nodes, globals=globals_)
+    wind_model = problem.components.wind_model
+    rhs = point_mass(a, wind_model, wind_model.realize(problem.model.wind, _wind_key(problem)), parameters)
+    last = (tr.points - 1) * tr.per_point
+    ends = np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
+    return cfg, settings, sc, a, tr, rhs, last, ends
+
+
 def _point_bounds(tr: Transcription, sc, a, settings):
     """(lbz, ubz) of every point's state and controls (the globals' bounds appended by the
     caller): the aircraft's C_L, bank, power and V_max, the problem's lowest airspeed,
     |gamma|, altitude band and heading range; x and y unbounded (1e5 ft)."""
     big = sc.length(1e5)
-    deg = math.radians
+    deg = sc.angle
     lo_state = [-big, -big, sc.length(settings.altitude_band_ft[0]), sc.speed(settings.airspeed_min_fts),
                 deg(settings.heading_range_deg[0]), -deg(settings.flight_path_max_deg)]
     hi_state = [big, big, sc.length(settings.altitude_band_ft[1]), float(a.v_max),
@@ -244,14 +251,14 @@ def _decoder(tr: Transcription, sc, a, extra: bool):
     def decode(z):
         s, c, g = tr.unpack(np.asarray(z, float))
         t = tr.times(g[0])
-        energy = s[:, 2] + 0.5 * s[:, 3] ** 2  # h + V^2 / (2 g), normalized
+        energy = energy_height(s)
         return {
             "time_s": sc.to_seconds(t), "x_ft": sc.to_feet(s[:, 0]), "y_ft": sc.to_feet(s[:, 1]),
-            "h_ft": sc.to_feet(s[:, 2]), "airspeed_fts": sc.to_fts(s[:, 3]), "heading_deg": np.degrees(s[:, 4]),
-            "flight_path_deg": np.degrees(s[:, 5]), "power_hp": sc.to_hp(c[:, 0]), "lift_coefficient": c[:, 1],
-            "bank_deg": np.degrees(c[:, 2]), "load_factor": float(a.rho_bar) * s[:, 3] ** 2 * c[:, 1],
+            "h_ft": sc.to_feet(s[:, 2]), "airspeed_fts": sc.to_fts(s[:, 3]), "heading_deg": sc.to_degrees(s[:, 4]),
+            "flight_path_deg": sc.to_degrees(s[:, 5]), "power_hp": sc.to_hp(c[:, 0]), "lift_coefficient": c[:, 1],
+            "bank_deg": sc.to_degrees(c[:, 2]), "load_factor": np.asarray(load_factor(a, s[:, 3], c[:, 1])),
             "loop_time_s": float(sc.to_seconds(g[0])), "gain_ft": float(sc.to_feet(energy[-1] - energy[0])),
-            "shear_per_s": float(g[1] / sc.time_s) if extra else None,  # min_shear_loop's objective
+            "shear_per_s": float(sc.to_per_second(g[1])) if extra else None,  # min_shear_loop's objective
         }
 
     return decode
@@ -299,7 +306,7 @@ def _loop_guess(tr: Transcription, sc, a, turn):
     h = -0.7 * x
     states = np.stack([sc.length(x), sc.length(y), sc.length(h), np.full_like(t, sc.speed(150.0)),
                        -math.pi + theta, np.zeros_like(t)], axis=1)
-    controls = np.stack([np.full_like(t, float(a.power_min)), np.full_like(t, 0.5), np.full_like(t, math.radians(45.0))],
+    controls = np.stack([np.full_like(t, float(a.power_min)), np.full_like(t, 0.5), np.full_like(t, sc.angle(45.0))],
                         axis=1)
     return states, controls
 
@@ -307,14 +314,12 @@ def _loop_guess(tr: Transcription, sc, a, turn):
 def _glide_guess(tr: Transcription, sc, a, turn):
     """A steady glide at the aircraft's reference (V_ref, its steady flight-path angle),
     turning evenly by ``turn``."""
-    from uavwind.model.aircraft import reference_flight_path, v_ref
-
     t = tr.times(sc.time(20.0))
     v, gamma = float(v_ref(a)), float(reference_flight_path(a))
     psi = turn * tr.times(1.0)
     states = np.stack([np.zeros_like(t), v * t, v * np.sin(gamma) * t, np.full_like(t, v), psi, np.full_like(t, gamma)],
                       axis=1)
-    controls = np.stack([np.full_like(t, float(a.power_min)), np.full_like(t, np.cos(gamma) / (float(a.rho_bar) * v ** 2)),
+    controls = np.stack([np.full_like(t, float(a.power_min)), np.full_like(t, np.cos(gamma) * float(level_lift_coefficient(a, v))),
                          np.zeros_like(t)], axis=1)
     return states, controls
 

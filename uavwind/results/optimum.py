@@ -136,6 +136,15 @@ class OptimalResult:
         return ds
 
 
+def check_out(out) -> Path:
+    """``out`` as a Path, refused (``OutputError``) where it exists and is not an empty
+    directory: an optimum gets a directory of its own."""
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise OutputError(f"--out {out}: exists and is not an empty directory; name a new one")
+    return out
+
+
 def write(result: OptimalResult, out, figure) -> list[Path]:
     """Write ``out``/optimum.zarr, optimum.json and figures/optimum.png and .pdf (drawn by
     ``figure(result, path_stem)``), all or nothing: into a new directory beside ``out``,
@@ -143,9 +152,7 @@ def write(result: OptimalResult, out, figure) -> list[Path]:
     ``out`` that exists and is not empty."""
     if not result.converged:
         raise OutputError(f"{out}: not written: the solve did not converge ({result.status})")
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise OutputError(f"--out {out}: exists and is not an empty directory; name a new one")
+    out = check_out(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:

@@ -452,6 +452,7 @@ def optimum_figure(result, path_stem) -> list[Path]:
     airspeed, and h, V, C_L, bank and load factor against time, with the bounds dashed.
     Writes ``path_stem``.png and .pdf; returns the paths."""
     from matplotlib import cm, colors
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     tr = result.trajectory
     t = tr["time_s"]
@@ -460,8 +461,11 @@ def optimum_figure(result, path_stem) -> list[Path]:
     ax = fig.add_subplot(grid[:, 0], projection="3d")
     norm = colors.Normalize(np.min(tr["airspeed_fts"]), np.max(tr["airspeed_fts"]))
     x, y, h, v = tr["x_ft"], tr["y_ft"], tr["h_ft"], tr["airspeed_fts"]
-    for i in range(len(t) - 1):
-        ax.plot(x[i:i + 2], y[i:i + 2], h[i:i + 2], color=cm.viridis(norm(0.5 * (v[i] + v[i + 1]))), lw=2)
+    points = np.stack([x, y, h], axis=1)
+    path = Line3DCollection(np.stack([points[:-1], points[1:]], axis=1), cmap="viridis", norm=norm, lw=2)
+    path.set_array(0.5 * (v[:-1] + v[1:]))  # each segment at its mean airspeed
+    ax.add_collection3d(path)
+    ax.auto_scale_xyz(x, y, h)
     ax.set_xlabel("east x [ft]")
     ax.set_ylabel("north y [ft]")
     ax.set_zlabel("altitude h [ft]")
