@@ -144,20 +144,20 @@ def _small(method):
 def test_sparse_jacobian_and_hessian_equal_finite_differences(method):
     tp, z, _ = _small(method)
     rng = np.random.default_rng(1)
-    nlp = tp.nlp
+    nlp, p = tp.nlp, tp.parameters
     sigma, lam = 0.7, rng.standard_normal(nlp.m)
     eps = 1e-6
-    fd_jac = np.stack([(np.asarray(nlp.constraints(z + eps * e)) - np.asarray(nlp.constraints(z - eps * e))) / (2 * eps)
-                       for e in np.eye(nlp.n)], axis=1)
-    jac = nlp.dense_jacobian(z)
+    fd_jac = np.stack([(np.asarray(nlp.constraints(z + eps * e, p)) - np.asarray(nlp.constraints(z - eps * e, p)))
+                       / (2 * eps) for e in np.eye(nlp.n)], axis=1)
+    jac = nlp.dense_jacobian(z, p)
     np.testing.assert_allclose(jac, fd_jac, atol=1e-6 * max(1.0, np.abs(fd_jac).max()))
 
     def lagrangian_gradient(x):
-        return sigma * np.asarray(nlp.gradient(x)) + nlp.dense_jacobian(x).T @ lam
+        return sigma * np.asarray(nlp.gradient(x, p)) + nlp.dense_jacobian(x, p).T @ lam
 
     fd_hess = np.stack([(lagrangian_gradient(z + eps * e) - lagrangian_gradient(z - eps * e)) / (2 * eps)
                         for e in np.eye(nlp.n)], axis=1)
-    hess = nlp.dense_hessian(z, sigma, lam)
+    hess = nlp.dense_hessian(z, sigma, lam, p)
     np.testing.assert_allclose(hess, fd_hess, atol=1e-5 * max(1.0, np.abs(fd_hess).max()))
 
 
@@ -165,14 +165,14 @@ def test_sparse_jacobian_and_hessian_equal_finite_differences(method):
 def test_the_sparsity_patterns_cover_every_nonzero_of_dense_autodiff(method):
     tp, _, _ = _small(method)
     rng = np.random.default_rng(2)
-    nlp = tp.nlp
+    nlp, p = tp.nlp, tp.parameters
     jac_mask = np.zeros((nlp.m, nlp.n), bool)
     jac_mask[nlp.jacobian_pattern.rows, nlp.jacobian_pattern.cols] = True
     hess_mask = np.zeros((nlp.n, nlp.n), bool)
     hess_mask[nlp.hessian_pattern.rows, nlp.hessian_pattern.cols] = True
     hess_mask |= hess_mask.T
-    lagrangian = jax.jit(jax.hessian(lambda x, lam: 0.7 * nlp.objective(x) + jnp.dot(lam, nlp.constraints(x))))
-    dense_jac = jax.jit(jax.jacfwd(nlp.constraints))
+    lagrangian = jax.jit(jax.hessian(lambda x, lam: 0.7 * nlp.objective(x, p) + jnp.dot(lam, nlp.constraints(x, p))))
+    dense_jac = jax.jit(jax.jacfwd(lambda x: nlp.constraints(x, p)))
     for _ in range(3):  # random points, random multipliers
         z = tp.z0 + 0.2 * rng.standard_normal(nlp.n)
         lam = rng.standard_normal(nlp.m)

@@ -145,7 +145,7 @@ def optimize(config, overrides: Mapping[str, Any] | None = None, *, out=None, ve
     settings = cfg["optimal"]
     transcribed = optimal.PROBLEMS[settings["problem"]](prob)
     solution = optimal.solve(transcribed.nlp, transcribed.z0, transcribed.lbz, transcribed.ubz, transcribed.lbg,
-                             transcribed.ubg, tolerance=settings["tolerance"],
+                             transcribed.ubg, transcribed.parameters, tolerance=settings["tolerance"],
                              max_iterations=settings["max_iterations"], verbose=verbose)
     decoded = transcribed.decode(solution.z)
     result = optimum.OptimalResult(

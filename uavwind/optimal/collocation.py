@@ -94,21 +94,21 @@ class Transcription(NamedTuple):
         return np.concatenate([grid.ravel(), np.asarray(globals_, float)])
 
     def defects(self, rhs: Callable) -> Block:
-        """The collocation defects of ``rhs(state (6,), controls (3,), t, globals) -> (6,)``,
+        """The collocation defects of ``rhs(state (6,), controls (3,), t, globals, p) -> (6,)``,
         one block per interval (``STATE`` rows; twice that for Hermite-Simpson), each block's
         data its interval number k (its start time is k h)."""
         per, stride, intervals = self.per_point, self.stride, self.nodes - 1
 
-        def defect(u, data):
+        def defect(u, data, p):
             pts = u[: (stride + 1) * per].reshape(stride + 1, per)
             g = u[(stride + 1) * per:]
             s, c = pts[:, :STATE], pts[:, STATE:]
             h = g[0] / intervals
             t0 = data[0] * h
             if stride == 1:
-                f0, f1 = rhs(s[0], c[0], t0, g), rhs(s[1], c[1], t0 + h, g)
+                f0, f1 = rhs(s[0], c[0], t0, g, p), rhs(s[1], c[1], t0 + h, g, p)
                 return s[1] - s[0] - 0.5 * h * (f0 + f1)
-            f0, fm, f1 = rhs(s[0], c[0], t0, g), rhs(s[1], c[1], t0 + 0.5 * h, g), rhs(s[2], c[2], t0 + h, g)
+            f0, fm, f1 = rhs(s[0], c[0], t0, g, p), rhs(s[1], c[1], t0 + 0.5 * h, g, p), rhs(s[2], c[2], t0 + h, g, p)
             midpoint = s[1] - 0.5 * (s[0] + s[2]) - h / 8.0 * (f0 - f1)
             simpson = s[2] - s[0] - h / 6.0 * (f0 + 4.0 * fm + f1)
             return jnp.concatenate([midpoint, simpson])
@@ -116,5 +116,5 @@ class Transcription(NamedTuple):
         return Block(defect, self.interval_index(), np.arange(intervals, dtype=float)[:, None])
 
     def at_points(self, function: Callable) -> Block:
-        """``function(state (6,), controls (3,)) -> (m,)`` at every point (path constraints)."""
-        return Block(lambda u, data: function(u[:STATE], u[STATE:]), self.point_index(np.arange(self.points)))
+        """``function(state (6,), controls (3,), p) -> (m,)`` at every point (path constraints)."""
+        return Block(lambda u, data, p: function(u[:STATE], u[STATE:], p), self.point_index(np.arange(self.points)))

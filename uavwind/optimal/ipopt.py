@@ -82,6 +82,15 @@ def _callback_class(ca):
         def has_jacobian(self):
             return self.jacobian is not None
 
+        # Without these casadi takes the Jacobian to be dense and projects the callback's
+        # values onto it: IPOPT then factorizes a dense (m, n) block (348,486 nonzeros for
+        # the 41-node window_energy, against the transcription's 14,205).
+        def has_jac_sparsity(self, oind, iind):
+            return self.jacobian is not None
+
+        def get_jac_sparsity(self, oind, iind, symmetric):
+            return self.jacobian[0] if iind == 0 else ca.Sparsity(self.outputs[oind].nnz(), 0)
+
         def get_jacobian(self, name, inames, onames, opts):
             sparsity, values = self.jacobian
             child = Callback(name + "_values", self.n, [sparsity, ca.Sparsity(self.outputs[0].size1(), 0)],
@@ -94,20 +103,22 @@ def _callback_class(ca):
     return Callback
 
 
-def solve(nlp: SparseNLP, z0, lbz, ubz, lbg, ubg, *, tolerance: float = 1e-8, max_iterations: int = 1000,
-          verbose: bool = False) -> Solution:
-    """Solve ``nlp`` from ``z0`` with bounds ``lbz <= z <= ubz``, ``lbg <= g(z) <= ubg``."""
+def solve(nlp: SparseNLP, z0, lbz, ubz, lbg, ubg, parameters=(), *, tolerance: float = 1e-8,
+          max_iterations: int = 1000, verbose: bool = False) -> Solution:
+    """Solve ``nlp`` at ``parameters`` (its p) from ``z0`` with bounds ``lbz <= z <= ubz``,
+    ``lbg <= g(z) <= ubg``."""
     ca = _casadi()
     Callback = _callback_class(ca)
     n, m = nlp.n, nlp.m
     scalar = ca.Sparsity.dense(1, 1)
     to_np = lambda v: np.asarray(v, dtype=float)
-    f = Callback("uavwind_f", n, [scalar], lambda x: [to_np(nlp.objective(x))],
-                 jacobian=(ca.Sparsity.dense(1, n), lambda x: to_np(nlp.gradient(x))))
-    g = Callback("uavwind_g", n, [ca.Sparsity.dense(m, 1)], lambda x: [to_np(nlp.constraints(x))],
-                 jacobian=(_sparsity(ca, nlp.jacobian_pattern), lambda x: to_np(nlp.jacobian(x))))
+    q = parameters
+    f = Callback("uavwind_f", n, [scalar], lambda x: [to_np(nlp.objective(x, q))],
+                 jacobian=(ca.Sparsity.dense(1, n), lambda x: to_np(nlp.gradient(x, q))))
+    g = Callback("uavwind_g", n, [ca.Sparsity.dense(m, 1)], lambda x: [to_np(nlp.constraints(x, q))],
+                 jacobian=(_sparsity(ca, nlp.jacobian_pattern), lambda x: to_np(nlp.jacobian(x, q))))
     hess = Callback("uavwind_hess", n, [_sparsity(ca, nlp.hessian_pattern)],
-                    lambda x, sigma, lam: [to_np(nlp.hessian(x, sigma[0], lam))],
+                    lambda x, sigma, lam: [to_np(nlp.hessian(x, sigma[0], lam, q))],
                     extra_inputs=[scalar, ca.Sparsity.dense(m, 1)])
     x, p = ca.MX.sym("x", n), ca.MX.sym("p", 0)
     sigma, lam = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", m)

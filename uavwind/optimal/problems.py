@@ -18,10 +18,16 @@ Everything is in the normalized units of ``model.normalization``: the equations 
 ``model.dynamics.derivatives`` with the configured wind model's ``sample`` (the vector, the
 gradient and the rate), exactly as a flight integrates them; in Zhao's problem only the
 shear of the wind's parameters is replaced by the decision variable.
+
+The aircraft and the wind's realization are the NLP's parameters (``Parameters``), and
+every bound (the initial state, the window, the load factor) is a bound: the compiled
+NLP depends on the problem's kind, its mesh and the wind model only, and is built once
+per process for all of them (``_window_nlp``, ``_loop_nlp``).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Callable, NamedTuple
 
@@ -33,7 +39,20 @@ from uavwind.model.aircraft import level_lift_coefficient, load_factor, referenc
 from uavwind.model.dynamics import Controls, FlightState, derivatives, wind_rates
 from uavwind.optimal.collocation import STATE, Transcription
 from uavwind.optimal.sparse import Block, SparseNLP
+from uavwind.trig import sincos
 from uavwind.wind.base import wind_key
+
+
+class Parameters(NamedTuple):
+    """The NLP's parameters p (an input of its compiled functions, not constants in them).
+
+    Attributes:
+        aircraft: the normalized ``Aircraft``.
+        wind: the wind model's realization (its ``realize``), as a flight samples it.
+    """
+
+    aircraft: Any
+    wind: Any
 
 
 class Transcribed(NamedTuple):
@@ -46,7 +65,8 @@ class Transcribed(NamedTuple):
         lbz, ubz, lbg, ubg: the bounds.
         decode: ``z -> {name: array}`` of the trajectory in dimensional units.
         bounds: ``{variable: (lowest, highest)}`` imposed, in the units of ``decode``.
-        rhs: the right-hand side ``rhs(state, controls, t, globals)`` that was transcribed.
+        rhs: the right-hand side ``rhs(state, controls, t, globals, p)`` that was transcribed.
+        parameters: the ``Parameters`` p to solve at.
     """
 
     nlp: SparseNLP
@@ -59,25 +79,46 @@ class Transcribed(NamedTuple):
     decode: Callable[[np.ndarray], dict]
     bounds: dict
     rhs: Callable
+    parameters: Parameters
 
 
-def point_mass(aircraft, wind_model, wind_params, parameters: Callable[[Any, Any], Any]):
-    """``rhs(state (6,), controls (3,), t, globals) -> (6,)``: ``model.dynamics.derivatives``
-    in the wind ``wind_model.sample(parameters(wind_params, globals), position, t)``."""
+def point_mass(wind_model, wind_of: Callable[[Any, Any], Any]):
+    """``rhs(state (6,), controls (3,), t, globals, p) -> (6,)``: ``model.dynamics.derivatives``
+    of ``p.aircraft`` in the wind ``wind_model.sample(wind_of(p.wind, globals), position, t)``."""
 
-    def rhs(s, c, t, g):
+    def rhs(s, c, t, g, p):
         state = FlightState(s[0:3], s[3], s[4], s[5])
         controls = Controls(c[0], c[1], c[2])
-        wind = wind_model.sample(parameters(wind_params, g), state.position, t)
-        d = derivatives(state, controls, wind, wind_rates(state, wind), aircraft)
+        wind = wind_model.sample(wind_of(p.wind, g), state.position, t)
+        d = derivatives(state, controls, wind, wind_rates(state, wind), p.aircraft)
         return jnp.concatenate([d.position, jnp.stack([d.airspeed, d.heading, d.flight_path])])
 
     return rhs
 
 
-def load_factor_at(aircraft):
+def load_factor_at(s, c, p):
     """``aircraft.load_factor`` (n = rho_bar V^2 C_L) at a point, as a path constraint."""
-    return lambda s, c: jnp.stack([load_factor(aircraft, s[3], c[1])])
+    return jnp.stack([load_factor(p.aircraft, s[3], c[1])])
+
+
+def _as_configured(wind, g):
+    return wind
+
+
+def _shear_of(wind, g):
+    """Zhao's problem: the layer's shear is the second global."""
+    return wind._replace(shear=g[1])
+
+
+def _shear_objective(u, data, p):
+    return u[-1:]  # beta, the last global
+
+
+def _gain_objective(u, data, p):
+    """Minus the energy-height gain (h + V^2 / 2)(T) - (h + V^2 / 2)(0), normalized (the
+    local vector: the first point, then the last)."""
+    n = u.shape[0] // 2
+    return -jnp.stack([energy_height(u[n:n + STATE]) - energy_height(u[:STATE])])
 
 
 def energy_height(s):
@@ -97,8 +138,7 @@ def min_shear_loop(problem) -> Transcribed:
                           f"shear layer: [wind] model = \"boundary_layer\" with [wind.boundary_layer] profile = \"linear\" "
                           f"(this config flies {wind['model']!r})")
     sc = problem.scales
-    return _loop(problem, shear=lambda p, g: p._replace(shear=g[1]), closed=True, turn=2 * math.pi,
-                 objective=lambda u, data: u[-1:],  # beta
+    return _loop(problem, shear=True, closed=True, turn=2 * math.pi,
                  extra_bounds=([0.0], [sc.per_time(cfg["optimal"]["shear_max_per_s"])]),
                  extra_guess=[sc.per_time(cfg["optimal"]["guess_shear_per_s"])])
 
@@ -112,8 +152,8 @@ def max_gain_loop(problem) -> Transcribed:
     glide of least sink; above Zhao's beta* in his shear, a loop that gains energy every
     cycle.  Globals: T only."""
     cfg = problem.config
-    return _loop(problem, shear=None, closed=bool(cfg["optimal"]["closed"]), turn=problem.scales.angle(cfg["optimal"]["turn_deg"]),
-                 objective=None, extra_bounds=([], []), extra_guess=[])
+    return _loop(problem, shear=False, closed=bool(cfg["optimal"]["closed"]),
+                 turn=problem.scales.angle(cfg["optimal"]["turn_deg"]), extra_bounds=([], []), extra_guess=[])
 
 
 def window_energy(problem) -> Transcribed:
@@ -128,28 +168,10 @@ def window_energy(problem) -> Transcribed:
     state (in still air a low-lift arc beats trim power over a minute), so a bound on
     strategies needs one of the others.  For a glider (P = 0) the objective is minus the
     energy-height rate."""
-    from uavwind.trig import sincos
-
-    cfg, settings, sc, a, tr, rhs, last, ends = _setup(problem, 1, lambda p, g: p)
-    # Mean over the window: the transcription's own quadrature (trapezoid, or Simpson on the
-    # interleaved nodes and midpoints), weights summing to 1.
-    if tr.stride == 1:
-        weights = np.r_[0.5, np.ones(tr.points - 2), 0.5] / (tr.nodes - 1)
-    else:
-        weights = np.r_[1.0, np.tile([4.0, 2.0], tr.nodes - 1)[:-1], 1.0] / (6.0 * (tr.nodes - 1))
-    pointwise = Block(lambda u, w: w[:1] * (u[2:3] - u[0:1] * sincos(u[1:2])[0]),  # w (P - V sin gamma)
-                      tr.point_index(np.arange(tr.points))[:, [3, 5, 6]], weights[:, None])
-    speed_change = Block(lambda u, data: -(0.5 * (u[1:2] ** 2 - u[0:1] ** 2)) / u[2:3],  # - Delta(V^2/2) / T
-                         np.array([[3, last + 3, tr.global_index()[0]]]))
-    groups = [tr.defects(rhs), tr.at_points(load_factor_at(a))]
+    cfg, settings, sc, a, tr, parameters = _setup(problem, 1)
     terminal = cfg["optimal"]["terminal"]
-    if terminal == "energy_neutral":
-        groups.append(Block(lambda u, data: jnp.stack([energy_height(u[tr.per_point:tr.per_point + STATE])
-                                                       - energy_height(u[:STATE])]), ends))
-    elif terminal == "steady":  # the flight condition it started in: V and gamma
-        groups.append(Block(lambda u, data: jnp.stack([u[tr.per_point + 3] - u[3], u[tr.per_point + 5] - u[5]]), ends))
+    nlp, rhs = _window_nlp(tr, problem.components.wind_model, terminal, parameters)
     rows = {"free": 0, "energy_neutral": 1, "steady": 2}[terminal]
-    nlp = SparseNLP(tr.n, [pointwise, speed_change], groups)
     lbz, ubz = _point_bounds(tr, sc, a, settings)
     start = problem.model.initial
     initial = np.r_[np.asarray(start.position, float), float(start.airspeed), float(start.heading), float(start.flight_path)]
@@ -169,32 +191,73 @@ def window_energy(problem) -> Transcribed:
                          np.full_like(t, np.cos(gamma) * float(level_lift_coefficient(a, v))), np.zeros_like(t)], axis=1)
     z0 = np.clip(tr.pack(states, controls, [window]), lbz, ubz)
     decode = _decoder(tr, sc, a, extra=False)
-    return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, decode, _bounds(cfg, settings), rhs)
+    return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, decode, _bounds(cfg, settings), rhs, parameters)
 
 
-def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) -> Transcribed:
-    """The periodic-flight NLP both problems share: defects, load factor at every point, V
-    and gamma periodic, Psi turned by ``turn``, h(0) = 0 (and x, y, h back at 0 when
-    ``closed``).  ``shear``: how the extra global replaces the wind's parameter (``None``:
-    no extra global, the wind as configured); ``objective``: of the globals (``None``:
-    minus the altitude gain h(T) - h(0))."""
-    n_extra = len(extra_guess)
-    cfg, settings, sc, a, tr, rhs, last, ends = _setup(problem, 1 + n_extra, shear if shear is not None else (lambda p, g: p))
+def _built_once(build):
+    """``build(*key, example)`` memoized on ``key`` (hashable: the mesh, the wind model, the
+    problem's options); ``example``, parameters of the structure, is not part of the key:
+    the NLP's output sizes do not depend on it, and jit retraces for new shapes itself."""
+    cache = {}
 
-    def periodic(u, data):
+    @functools.wraps(build)
+    def built(*args):
+        *key, example = args
+        if tuple(key) not in cache:
+            cache[tuple(key)] = build(*key, example)
+        return cache[tuple(key)]
+
+    return built
+
+
+@_built_once
+def _window_nlp(tr: Transcription, wind_model, terminal: str, example: Parameters):
+    """``(nlp, rhs)`` of window_energy (its docstring), one per (mesh, wind model, terminal
+    condition)."""
+    rhs = point_mass(wind_model, _as_configured)
+    last, ends = _ends(tr)
+    # Mean over the window: the transcription's own quadrature (trapezoid, or Simpson on the
+    # interleaved nodes and midpoints), weights summing to 1.
+    if tr.stride == 1:
+        weights = np.r_[0.5, np.ones(tr.points - 2), 0.5] / (tr.nodes - 1)
+    else:
+        weights = np.r_[1.0, np.tile([4.0, 2.0], tr.nodes - 1)[:-1], 1.0] / (6.0 * (tr.nodes - 1))
+    pointwise = Block(lambda u, w, p: w[:1] * (u[2:3] - u[0:1] * sincos(u[1:2])[0]),  # w (P - V sin gamma)
+                      tr.point_index(np.arange(tr.points))[:, [3, 5, 6]], weights[:, None])
+    speed_change = Block(lambda u, data, p: -(0.5 * (u[1:2] ** 2 - u[0:1] ** 2)) / u[2:3],  # - Delta(V^2/2) / T
+                         np.array([[3, last + 3, tr.global_index()[0]]]))
+    groups = [tr.defects(rhs), tr.at_points(load_factor_at)]
+    if terminal == "energy_neutral":
+        groups.append(Block(lambda u, data, p: jnp.stack([energy_height(u[tr.per_point:tr.per_point + STATE])
+                                                          - energy_height(u[:STATE])]), ends))
+    elif terminal == "steady":  # the flight condition it started in: V and gamma
+        groups.append(Block(lambda u, data, p: jnp.stack([u[tr.per_point + 3] - u[3], u[tr.per_point + 5] - u[5]]),
+                            ends))
+    return SparseNLP(tr.n, [pointwise, speed_change], groups, example), rhs
+
+
+@_built_once
+def _loop_nlp(tr: Transcription, wind_model, shear: bool, example: Parameters):
+    """``(nlp, rhs)`` of the periodic flight (``_loop``), one per (mesh, wind model, objective)."""
+    rhs = point_mass(wind_model, _shear_of if shear else _as_configured)
+    last, ends = _ends(tr)
+
+    def periodic(u, data, p):
         s0, s1 = u[:STATE], u[tr.per_point:tr.per_point + STATE]
         return jnp.stack([s1[3] - s0[3], s1[5] - s0[5], s1[4] - s0[4]])  # V, gamma periodic; Psi turned
 
-    groups = [tr.defects(rhs), tr.at_points(load_factor_at(a)), Block(periodic, ends)]
-    if objective is not None:
-        goal = Block(objective, tr.global_index()[None, :])
-    else:  # minus the energy-height gain (h + V^2 / 2)(T) - (h + V^2 / 2)(0), normalized
-        def goal_fn(u, data):
-            s0, s1 = u[:STATE], u[tr.per_point:tr.per_point + STATE]
-            return -jnp.stack([energy_height(s1) - energy_height(s0)])
+    goal = Block(_shear_objective, tr.global_index()[None, :]) if shear else Block(_gain_objective, ends)
+    return SparseNLP(tr.n, goal, [tr.defects(rhs), tr.at_points(load_factor_at), Block(periodic, ends)], example), rhs
 
-        goal = Block(goal_fn, ends)
-    nlp = SparseNLP(tr.n, goal, groups)
+
+def _loop(problem, shear: bool, closed, turn, extra_bounds, extra_guess) -> Transcribed:
+    """The periodic-flight NLP both problems share: defects, load factor at every point, V
+    and gamma periodic, Psi turned by ``turn``, h(0) = 0 (and x, y, h back at 0 when
+    ``closed``).  ``shear``: the extra global is the layer's shear and the objective (Zhao's
+    problem); else the wind as configured and the objective minus the energy-height gain."""
+    cfg, settings, sc, a, tr, parameters = _setup(problem, 1 + len(extra_guess))
+    nlp, rhs = _loop_nlp(tr, problem.components.wind_model, shear, parameters)
+    last = (tr.points - 1) * tr.per_point
     lbz, ubz = _point_bounds(tr, sc, a, settings)
     lbz[:3] = ubz[:3] = 0.0  # the start is the origin
     if closed:  # x, y, h back at the start
@@ -203,31 +266,33 @@ def _loop(problem, shear, closed, turn, objective, extra_bounds, extra_guess) ->
     ubz = np.concatenate([ubz, [sc.time(settings.loop_time_s[1])], extra_bounds[1]])
     intervals = tr.nodes - 1
     # V periodic, except in a closed loop that may gain energy (its h is periodic: the gain is in V).
-    dv = np.inf if closed and objective is None else 0.0
+    dv = np.inf if closed and not shear else 0.0
     lbg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, settings.load_factor_min),
                           [-dv, 0.0, turn]])
     ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, cfg["aircraft"]["load_factor_max"]),
                           [dv, 0.0, turn]])
     states, controls = (_loop_guess if closed else _glide_guess)(tr, sc, a, turn)
     z0 = np.clip(tr.pack(states, controls, [sc.time(settings.guess_loop_time_s), *extra_guess]), lbz, ubz)
+    return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, _decoder(tr, sc, a, extra=shear), _bounds(cfg, settings),
+                       rhs, parameters)
 
-    return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, _decoder(tr, sc, a, extra=bool(n_extra)), _bounds(cfg, settings), rhs)
+
+def _ends(tr: Transcription):
+    """The position of the last point in z, and the (1, 2 per_point) index of the first and
+    last points (one block of boundary conditions)."""
+    last = (tr.points - 1) * tr.per_point
+    return last, np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
 
 
-def _setup(problem, globals_: int, parameters):
+def _setup(problem, globals_: int):
     """What every problem starts from: ``(config, settings, scales, aircraft, transcription,
-    rhs, position of the last point in z, the (1, 2 per_point) index of the first and last
-    points)``; the wind is realization 0 of the base seed, its parameters mapped by
-    ``parameters(wind_params, globals)``."""
+    parameters)``; the wind is realization 0 of the base seed."""
     cfg = problem.config
     settings = _settings(cfg)
     sc, a = problem.scales, problem.model.aircraft
     tr = Transcription(settings.method, settings.nodes, globals=globals_)
     wind_model = problem.components.wind_model
-    rhs = point_mass(a, wind_model, wind_model.realize(problem.model.wind, _wind_key(problem)), parameters)
-    last = (tr.points - 1) * tr.per_point
-    ends = np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
-    return cfg, settings, sc, a, tr, rhs, last, ends
+    return cfg, settings, sc, a, tr, Parameters(a, wind_model.realize(problem.model.wind, _wind_key(problem)))
 
 
 def _point_bounds(tr: Transcription, sc, a, settings):

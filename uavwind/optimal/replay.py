@@ -39,14 +39,14 @@ def replay(transcribed, z, dt: float, cycles: int = 1) -> Replay:
     h = period / per_cycle
     knots = jnp.asarray(tr.times(period))
     controls = jnp.asarray(c)
-    rhs, globals_ = transcribed.rhs, jnp.asarray(g)
+    rhs, globals_, p = transcribed.rhs, jnp.asarray(g), transcribed.parameters
 
     def control(t):
         phase = jnp.mod(t, period)
         return jax.vmap(lambda column: jnp.interp(phase, knots, column), in_axes=1)(controls)
 
     def field(y, t, stage, first):
-        return rhs(y, control(t), t, globals_), first
+        return rhs(y, control(t), t, globals_, p), first
 
     def step(y, k):
         t = k * h

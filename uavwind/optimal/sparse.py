@@ -2,9 +2,9 @@
 
 A direct transcription couples few variables per constraint: a collocation defect reads the
 two nodes of its interval (and its midpoint) and the free parameters, a path constraint one
-node.  Each constraint group here is one function of a short *local* vector, evaluated for
-every block under ``vmap``; ``index[b]`` says where block ``b``'s local vector sits in the
-decision vector z.  The sparsity therefore comes from the construction, not from probing:
+node.  Each constraint group here is one function of a short *local* vector (and of the
+problem's parameters p), evaluated for every block under ``vmap``; ``index[b]`` says where
+block ``b``'s local vector sits in the decision vector z.  The sparsity therefore comes from the construction, not from probing:
 
 * Jacobian: block b's rows hold entries at columns ``index[b]`` only, one dense
   ``jacfwd`` block each (structural zeros inside a block are kept: a few per cent more
@@ -16,6 +16,10 @@ decision vector z.  The sparsity therefore comes from the construction, not from
 
 Cost: one ``vmap``-ed dense Jacobian or Hessian of the local function per call, i.e. work
 linear in the number of blocks (nodes), where a dense Jacobian of z would be quadratic.
+
+The parameters p (a pytree: the aircraft, the wind's realization) are an input of the
+compiled functions, not constants in them: one NLP, compiled once, serves every wind,
+aircraft and bound of the same structure (a sweep's grid of windows).
 """
 
 from __future__ import annotations
@@ -28,12 +32,12 @@ import numpy as np
 
 
 class Block(NamedTuple):
-    """One group of constraints (or the objective): ``function(z[index[b]], data[b]) -> (m,)``
+    """One group of constraints (or the objective): ``function(z[index[b]], data[b], p) -> (m,)``
     for each block b.
 
     Attributes:
-        function: a pure function of a local vector (n_local,) and the block's constant data
-            (e.g. an interval's number) returning (m,) values.
+        function: a pure function of a local vector (n_local,), the block's constant data
+            (e.g. an interval's number) and the NLP's parameters p, returning (m,) values.
         index: (blocks, n_local) integer positions of each block's local vector in z.
         data: (blocks, d) constants of each block (``None``: none).
     """
@@ -72,30 +76,32 @@ def _pattern(shape, rows, cols, keep=None) -> Pattern:
     return Pattern(shape, (unique % shape[0]).astype(np.int64), (unique // shape[0]).astype(np.int64), scatter)
 
 
-def _sizes(blocks, z0):
-    return [int(jax.eval_shape(b.function, jnp.zeros(b.index.shape[1], z0.dtype), b.constants()[0]).shape[0])
+def _sizes(blocks, z0, parameters):
+    return [int(jax.eval_shape(b.function, jnp.zeros(b.index.shape[1], z0.dtype), b.constants()[0], parameters).shape[0])
             for b in blocks]
 
 
 class SparseNLP:
     """min f(z) subject to bounds on g(z), from ``objective`` (blocks of one value each,
-    summed: one ``Block`` or a list of them) and the constraint ``groups`` (module docstring).
+    summed: one ``Block`` or a list of them) and the constraint ``groups`` (module docstring);
+    ``parameters``: an example of the pytree p every function takes (its structure, shapes
+    and dtypes are fixed; its values are an input).
 
     Attributes:
         n: number of decision variables.
         m: number of constraints (the groups' rows in order, block by block).
         jacobian_pattern, hessian_pattern: ``Pattern`` of the constraint Jacobian and of the
             upper triangle of the Lagrangian Hessian.
-        objective, constraints, gradient, jacobian, hessian: jitted functions of z (and for
-            the Hessian the objective factor sigma and the multipliers lambda) returning
-            values, the gradient (dense), and the nonzeros of the two patterns.
+        objective, constraints, gradient, jacobian, hessian: jitted functions of (z, p) (the
+            Hessian's of (z, sigma, lambda, p): the objective factor and the multipliers)
+            returning values, the gradient (dense), and the nonzeros of the two patterns.
     """
 
-    def __init__(self, n: int, objective: Block, groups: list[Block], dtype=jnp.float64):
+    def __init__(self, n: int, objective: Block, groups: list[Block], parameters=(), dtype=jnp.float64):
         self.n = n
         z0 = jnp.zeros(n, dtype)
         self.groups = list(groups)
-        self.sizes = _sizes(self.groups, z0)
+        self.sizes = _sizes(self.groups, z0, parameters)
         self.m = int(sum(s * g.index.shape[0] for s, g in zip(self.sizes, self.groups)))
         self._objective = [objective] if isinstance(objective, Block) else list(objective)
         # Jacobian: block b of group g has rows offset_g + b m_g + i, columns index[b, j].
@@ -121,37 +127,39 @@ class SparseNLP:
         self.jacobian = jax.jit(self._jacobian_values)
         self.hessian = jax.jit(self._hessian_values)
 
-    def _objective_value(self, z):
-        return sum(jnp.sum(jax.vmap(o.function)(z[o.index], o.constants())[:, 0]) for o in self._objective)
+    def _objective_value(self, z, p):
+        return sum(jnp.sum(jax.vmap(o.function, (0, 0, None))(z[o.index], o.constants(), p)[:, 0])
+                   for o in self._objective)
 
-    def _constraint_values(self, z):
-        return jnp.concatenate([jax.vmap(g.function)(z[g.index], g.constants()).ravel() for g in self.groups])
+    def _constraint_values(self, z, p):
+        return jnp.concatenate([jax.vmap(g.function, (0, 0, None))(z[g.index], g.constants(), p).ravel()
+                                for g in self.groups])
 
-    def _jacobian_values(self, z):
-        entries = jnp.concatenate([jax.vmap(jax.jacfwd(g.function))(z[g.index], g.constants()).ravel()
+    def _jacobian_values(self, z, p):
+        entries = jnp.concatenate([jax.vmap(jax.jacfwd(g.function), (0, 0, None))(z[g.index], g.constants(), p).ravel()
                                    for g in self.groups])
         return _scatter(entries, self.jacobian_pattern)
 
-    def _hessian_values(self, z, sigma, lam):
+    def _hessian_values(self, z, sigma, lam, p):
         parts, offset = [], 0
         for o in self._objective:
-            term = jax.hessian(lambda u, d, f=o.function: f(u, d)[0])
-            parts.append(sigma * jax.vmap(term)(z[o.index], o.constants()).ravel())
+            term = jax.hessian(lambda u, d, q, f=o.function: f(u, d, q)[0])
+            parts.append(sigma * jax.vmap(term, (0, 0, None))(z[o.index], o.constants(), p).ravel())
         for size, g in zip(self.sizes, self.groups):
             nb = g.index.shape[0]
             weights = lam[offset:offset + nb * size].reshape(nb, size)
             offset += nb * size
-            weighted = jax.hessian(lambda u, d, w, f=g.function: jnp.dot(w, f(u, d)))
-            parts.append(jax.vmap(weighted)(z[g.index], g.constants(), weights).ravel())
+            weighted = jax.hessian(lambda u, d, w, q, f=g.function: jnp.dot(w, f(u, d, q)))
+            parts.append(jax.vmap(weighted, (0, 0, 0, None))(z[g.index], g.constants(), weights, p).ravel())
         return _scatter(jnp.concatenate(parts), self.hessian_pattern)
 
-    def dense_jacobian(self, z) -> np.ndarray:
+    def dense_jacobian(self, z, p) -> np.ndarray:
         """The constraint Jacobian as a dense array, for checks."""
-        return _dense(self.jacobian(z), self.jacobian_pattern)
+        return _dense(self.jacobian(z, p), self.jacobian_pattern)
 
-    def dense_hessian(self, z, sigma, lam) -> np.ndarray:
+    def dense_hessian(self, z, sigma, lam, p) -> np.ndarray:
         """The full (symmetric) Lagrangian Hessian as a dense array, for checks."""
-        upper = _dense(self.hessian(z, sigma, lam), self.hessian_pattern)
+        upper = _dense(self.hessian(z, sigma, lam, p), self.hessian_pattern)
         return upper + np.triu(upper, 1).T
 
 
