@@ -172,6 +172,24 @@ def interval(doc, lo=None, example="", **options):
 
 
 
+def number_list(doc, example="", **options):
+    """A list of distinct finite numbers (empty allowed)."""
+    def check(v):
+        ok = isinstance(v, list) and all(is_number(x) and math.isfinite(x) for x in v) and len(set(v)) == len(v)
+        return None if ok else "a list of distinct numbers (empty: all)"
+
+    return Key(check, doc, example, **options)
+
+
+def value_subsets(doc, example="", **options):
+    """A table {"section.key" = [values]} of subsets of sweep axes (empty: every value)."""
+    def check(v):
+        ok = isinstance(v, dict) and all(isinstance(k, str) and isinstance(x, list) and x for k, x in v.items())
+        return None if ok else 'a table {"section.key" = [values]} (each a non-empty list of the axis\'s values)'
+
+    return Key(check, doc, example, table=True, **options)
+
+
 # The sections every config has.  Components add theirs (``schema``): a wind model its
 # [wind.NAME] table, a sensor model its [sensors.NAME] table, a strategy its [guidance] options.
 CORE: dict[str, dict[str, Key]] = {
@@ -267,6 +285,25 @@ CORE: dict[str, dict[str, Key]] = {
         "guess_shear_per_s": number("the initial guess's shear [1/s]", 0, example="0.08", default=0.08),
         "tolerance": number("IPOPT's convergence tolerance (its tol)", 0, lo_open=True, example="1e-8", default=1e-8),
         "max_iterations": integer("IPOPT's iteration limit (its max_iter)", 1, example="1000", default=1000),
+    },
+    "bound": {
+        "seeds": integer("the optimum beside the strategies in a sweep (optimal.bound): on the first N seed indices "
+                         "(0: no bound)", 0, example="2", default=0),
+        "headings_deg": number_list("the sweep headings it is computed at [deg] (each one of [sweep] headings_deg; "
+                                    "empty: every heading)", example="[0.0, 90.0]", default=[]),
+        "values": value_subsets("the values of each sweep axis it is computed at (each one of the axis's values; "
+                                "an axis not named: every value)",
+                                example='{"wind.sinusoidal.frequency_rad_per_ft" = [0.001]}', default={}),
+        "window_s": number("the optimum's window [s]: 0, the whole flight as one transcription (a bound on every "
+                           "flight from the same start); else receding windows stitched (each ending as [optimal] "
+                           "terminal says: a greedy sequence, not a bound)", 0, example="0.0", default=0.0),
+        "node_spacing_s": number("time between the transcription's mesh nodes [s] (its resolution; the nodes of a "
+                                 "window follow from it)", 0, lo_open=True, example="1.5", default=1.5),
+        "starts_deg": number_list("initial guesses, each the closed loop turning to the window's initial heading plus "
+                                  "this offset [deg]; the best converged solution is kept (IPOPT finds local optima)",
+                                  example="[0.0, -90.0, 90.0, 180.0]", default=[0.0, -90.0, 90.0, 180.0]),
+        "windows": integer("with window_s > 0: windows stitched per flight (0: as many as cover the flight)", 0,
+                           example="0", default=0),
     },
     "sensors": {
         "model": choice("what the strategy measures; its settings are in [sensors.MODEL]", _sensors,

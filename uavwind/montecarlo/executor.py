@@ -7,7 +7,9 @@ for bit)."""
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import functools
+import itertools
 import threading
 from typing import Iterator
 
@@ -16,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind.errors import OptionError
+from uavwind.optimal.bound import FlightBound, flight_bound
 from uavwind.results.variables import output_names
 from uavwind.simulation.flight import run
 from uavwind.simulation.problem import wind_key
@@ -158,7 +161,35 @@ def run_chunk(p: Plan, chunk: Chunk, n_devices: int | None = None) -> dict[str, 
     # Elementwise, so taking before reshaping gives the same bits; the casts are exact (the
     # flight counts in int32, a float32 run's powers widen to float64).
     block = lambda a: a.reshape(shape + a.shape[1:])
-    return {name: block(np.asarray(v.take(summary, p.problem), v.dtype)) for name, v in p.variables.items()}
+    bounds = chunk_bounds(p, chunk) if p.bound is not None else None
+    return {name: (bounds[name] if v.grid_only else block(np.asarray(v.take(summary, p.problem), v.dtype)))
+            for name, v in p.variables.items()}
+
+
+def chunk_bounds(p: Plan, chunk: Chunk) -> dict[str, np.ndarray]:
+    """The grid-only variables (``variables.BOUND_VARIABLES``) of one chunk's block: the
+    optimum (``optimal.flight_bound``) at each of its grid points in ``p.bound``, the fill
+    value elsewhere.  A grid point's flight is the one the strategies fly: its parameters
+    (``trajectory_model``), its wind realization (its seed index)."""
+    leaf_ids, axis_leaves = axis_arrays(p)
+    shape = p.chunk_shape(chunk)[1:]
+    ranges = [range(*chunk.slices[d]) if d in chunk.slices else range(n) for d, n in zip(p.dims[1:], p.shape[1:])]
+    found, at = [], []
+    for k, idx in enumerate(itertools.product(*ranges)):
+        full = (0,) + idx
+        if p.bound.contains(p.dims, full):
+            model = trajectory_model(p.problem.model, axis_leaves, leaf_ids, np.asarray(full))
+            found.append(flight_bound(dataclasses.replace(p.problem, model=model), int(idx[-2])))
+            at.append(k)
+    out = {}
+    for name, v in p.variables.items():
+        if v.grid_only:
+            values = np.full(int(np.prod(shape)), v.fill, v.dtype)
+            if found:
+                stacked = FlightBound(*(np.asarray(x) for x in zip(*found)))
+                values[at] = np.asarray(v.take(stacked, p.problem), v.dtype)
+            out[name] = values.reshape(shape)
+    return out
 
 
 def iterate(p: Plan, n_devices: int | None = None) -> Iterator[tuple[Chunk, dict[str, np.ndarray]]]:

@@ -31,7 +31,7 @@ from uavwind.config.files import Overrides
 from uavwind.config.schema import HEADING_KEY, axis_values, key_spec
 from uavwind.config.validation import Config
 from uavwind.errors import ConfigError
-from uavwind.results.variables import strategy_variables, key_metadata
+from uavwind.results.variables import BOUND_VARIABLES, strategy_variables, key_metadata
 from uavwind.simulation.problem import Problem, normalize
 
 FIXED_DIMS = ("strategy", "seed", "heading")
@@ -75,6 +75,29 @@ class Chunk:
 
 
 @dataclass(frozen=True)
+class BoundSubset:
+    """Where a sweep computes the optimum (``[bound]``; ``optimal.bound``).
+
+    Attributes:
+        seeds: the first ``seeds`` seed indices.
+        indices: ``{dim: grid indices}`` of every axis and ``heading`` (sorted).
+    """
+
+    seeds: int
+    indices: dict
+
+    def contains(self, dims, idx) -> bool:
+        """Whether the grid point ``idx`` (indices along ``dims``, strategy first) is in it."""
+        return all(idx[dims.index("seed")] < self.seeds if d == "seed" else idx[dims.index(d)] in self.indices[d]
+                   for d in dims[1:])
+
+    @property
+    def points(self) -> int:
+        """Grid points (one optimum for every strategy of a point) the subset holds."""
+        return self.seeds * int(np.prod([len(v) for v in self.indices.values()]))
+
+
+@dataclass(frozen=True)
 class Plan:
     """A resolved sweep.
 
@@ -88,7 +111,9 @@ class Plan:
         dims: result dimensions, ``(strategy, *axes, seed, heading)``.
         shape: the grid shape in ``dims`` order.
         chunks: the work chunks.
-        variables: the output variables (``variables.strategy_variables`` of the strategies).
+        variables: the output variables (``variables.strategy_variables`` of the strategies,
+            and with a bound ``variables.BOUND_VARIABLES``).
+        bound: where the optimum is computed (``None``: nowhere).
     """
 
     config: Config
@@ -101,6 +126,7 @@ class Plan:
     shape: tuple
     chunks: tuple
     variables: dict
+    bound: BoundSubset | None = None
 
     @property
     def trajectories(self) -> int:
@@ -191,7 +217,44 @@ def plan(cfg: Config) -> Plan:
         variables = strategy_variables([c.strategy for c in components])
     except ValueError as e:
         raise ConfigError(f"{cfg.where('sweep', 'strategies')}: [sweep] strategies: {e}") from None
-    return Plan(cfg, base, strategies, components, tuple(axes), sw["seeds"], dims, shape, tuple(chunks), variables)
+    bound = _bound_subset(cfg, axes)
+    if bound is not None:
+        variables = {**variables, **BOUND_VARIABLES}
+    return Plan(cfg, base, strategies, components, tuple(axes), sw["seeds"], dims, shape, tuple(chunks), variables, bound)
+
+
+def _bound_subset(cfg: Config, axes) -> BoundSubset | None:
+    """``[bound]`` resolved on the grid: each heading and value it names must be one of the sweep's."""
+    b = cfg["bound"]
+    if b["seeds"] == 0:
+        return None
+    if b["seeds"] > cfg["sweep"]["seeds"]:
+        raise ConfigError(f"{cfg.where('bound', 'seeds')}: [bound] seeds = {b['seeds']}: at most [sweep] seeds = "
+                          f"{cfg['sweep']['seeds']} (the bound is computed on the first N of the sweep's seeds)")
+    chosen = {HEADING_KEY: b["headings_deg"], **b["values"]}
+    keys = [a.key for a in axes]
+    for key in b["values"]:
+        if key not in keys[:-1]:
+            raise ConfigError(f"{cfg.where('bound', 'values')}: [bound] values {key!r}: not a [sweep] axis (the axes: "
+                              f"{', '.join(keys[:-1]) or 'none'})")
+    indices = {}
+    for a in axes:
+        wanted = chosen.get(a.key) or list(a.values)
+        missing = [v for v in wanted if not any(_same(v, x) for x in a.values)]
+        if missing:
+            where = cfg.where("bound", "headings_deg" if a.key == HEADING_KEY else "values")
+            raise ConfigError(f"{where}: [bound] {'headings_deg' if a.key == HEADING_KEY else 'values ' + a.key} "
+                              f"{missing}: not among the sweep's values {list(a.values)}")
+        indices[a.name] = tuple(i for i, x in enumerate(a.values) if any(_same(v, x) for v in wanted))
+    return BoundSubset(b["seeds"], indices)
+
+
+def _same(value, axis_value) -> bool:
+    """A value of ``[bound]`` names this axis value (numbers to 1e-12 relative: a TOML
+    decimal against a log-spaced axis value)."""
+    if isinstance(value, (int, float)) and isinstance(axis_value, (int, float)):
+        return bool(np.isclose(value, axis_value, rtol=1e-12, atol=0.0))
+    return value == axis_value
 
 
 def _chunk_indices(p: Plan, chunk: Chunk) -> np.ndarray:

@@ -262,7 +262,7 @@ def sweep(plan, options: RunOptions, source=None, overrides: Mapping[str, Any] |
                 if store is not None:
                     store.write_chunk(chunk, part, earlier + time.time() - start)
                 for name in part.data_vars:
-                    template[name][tuple(region[d] for d in plan.dims)] = part[name].values
+                    template[name][{d: region[d] for d in template[name].dims if d in region}] = part[name].values
                 computed.append(chunk.index)
                 label = f"chunk {chunk.index}: " + ", ".join(
                     f"{d} {_short(template[d].values[s[0]])}" + (f"..{_short(template[d].values[s[1] - 1])}" if s[1] - s[0] > 1 else "")

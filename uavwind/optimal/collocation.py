@@ -83,6 +83,14 @@ class Transcription(NamedTuple):
         """(points,) times of the points from 0 to ``duration``."""
         return np.linspace(0.0, 1.0, self.points) * duration
 
+    def mean_weights(self) -> np.ndarray:
+        """(points,) weights of the mean over the duration by the transcription's own
+        quadrature (the trapezoid, or Simpson on the interleaved nodes and midpoints),
+        summing to 1."""
+        if self.stride == 1:
+            return np.r_[0.5, np.ones(self.points - 2), 0.5] / (self.nodes - 1)
+        return np.r_[1.0, np.tile([4.0, 2.0], self.nodes - 1)[:-1], 1.0] / (6.0 * (self.nodes - 1))
+
     def unpack(self, z):
         """``(states (points, 6), controls (points, 3), globals (globals,))`` of z."""
         z = jnp.asarray(z) if not isinstance(z, np.ndarray) else z

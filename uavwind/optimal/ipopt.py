@@ -106,33 +106,55 @@ def _callback_class(ca):
 def solve(nlp: SparseNLP, z0, lbz, ubz, lbg, ubg, parameters=(), *, tolerance: float = 1e-8,
           max_iterations: int = 1000, verbose: bool = False) -> Solution:
     """Solve ``nlp`` at ``parameters`` (its p) from ``z0`` with bounds ``lbz <= z <= ubz``,
-    ``lbg <= g(z) <= ubg``."""
-    ca = _casadi()
-    Callback = _callback_class(ca)
-    n, m = nlp.n, nlp.m
-    scalar = ca.Sparsity.dense(1, 1)
+    ``lbg <= g(z) <= ubg``.  The casadi solver of an NLP and options is built once (0.3 s)
+    and reused: the parameters are read by its callbacks at each call."""
+    solver, current = _solver(nlp, float(tolerance), int(max_iterations), bool(verbose))
+    current[:] = [parameters]
     to_np = lambda v: np.asarray(v, dtype=float)
-    q = parameters
-    f = Callback("uavwind_f", n, [scalar], lambda x: [to_np(nlp.objective(x, q))],
-                 jacobian=(ca.Sparsity.dense(1, n), lambda x: to_np(nlp.gradient(x, q))))
-    g = Callback("uavwind_g", n, [ca.Sparsity.dense(m, 1)], lambda x: [to_np(nlp.constraints(x, q))],
-                 jacobian=(_sparsity(ca, nlp.jacobian_pattern), lambda x: to_np(nlp.jacobian(x, q))))
-    hess = Callback("uavwind_hess", n, [_sparsity(ca, nlp.hessian_pattern)],
-                    lambda x, sigma, lam: [to_np(nlp.hessian(x, sigma[0], lam, q))],
-                    extra_inputs=[scalar, ca.Sparsity.dense(m, 1)])
-    x, p = ca.MX.sym("x", n), ca.MX.sym("p", 0)
-    sigma, lam = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", m)
-    hess_lag = ca.Function("nlp_hess_l", [x, p, sigma, lam], [hess(x, p, sigma, lam)],
-                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    options = {"hess_lag": hess_lag, "print_time": False,
-               "ipopt": {"tol": tolerance, "max_iter": int(max_iterations), "print_level": 5 if verbose else 0,
-                         "sb": "yes"}}
-    solver = ca.nlpsol("uavwind_optimal", "ipopt", {"x": x, "p": p, "f": f(x, p), "g": g(x, p)}, options)
     start = time.perf_counter()
-    out = solver(x0=to_np(z0), lbx=to_np(lbz), ubx=to_np(ubz), lbg=to_np(lbg), ubg=to_np(ubg))
+    try:
+        out = solver(x0=to_np(z0), lbx=to_np(lbz), ubx=to_np(ubz), lbg=to_np(lbg), ubg=to_np(ubg))
+    finally:
+        current[:] = []
     wall = time.perf_counter() - start
     stats = solver.stats()
     status = str(stats.get("return_status", "unknown"))
     return Solution(to_np(out["x"]).ravel(), float(out["f"]), status,
                     bool(stats.get("success", False)) and status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"),
                     int(stats.get("iter_count", -1)), wall, to_np(out["lam_g"]).ravel())
+
+
+_SOLVERS: dict = {}
+
+
+def _solver(nlp: SparseNLP, tolerance: float, max_iterations: int, verbose: bool):
+    """``(casadi solver, [parameters])`` of ``nlp``: its callbacks read the parameters from
+    the one-element list, which ``solve`` fills for the duration of a call."""
+    key = (id(nlp), tolerance, max_iterations, verbose)
+    if key in _SOLVERS and _SOLVERS[key][0] is nlp:
+        return _SOLVERS[key][1:]
+    ca = _casadi()
+    Callback = _callback_class(ca)
+    n, m = nlp.n, nlp.m
+    scalar = ca.Sparsity.dense(1, 1)
+    to_np = lambda v: np.asarray(v, dtype=float)
+    current: list = []
+    f = Callback("uavwind_f", n, [scalar], lambda x: [to_np(nlp.objective(x, current[0]))],
+                 jacobian=(ca.Sparsity.dense(1, n), lambda x: to_np(nlp.gradient(x, current[0]))))
+    g = Callback("uavwind_g", n, [ca.Sparsity.dense(m, 1)], lambda x: [to_np(nlp.constraints(x, current[0]))],
+                 jacobian=(_sparsity(ca, nlp.jacobian_pattern), lambda x: to_np(nlp.jacobian(x, current[0]))))
+    hess = Callback("uavwind_hess", n, [_sparsity(ca, nlp.hessian_pattern)],
+                    lambda x, sigma, lam: [to_np(nlp.hessian(x, sigma[0], lam, current[0]))],
+                    extra_inputs=[scalar, ca.Sparsity.dense(m, 1)])
+    x, p = ca.MX.sym("x", n), ca.MX.sym("p", 0)
+    sigma, lam = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", m)
+    hess_lag = ca.Function("nlp_hess_l", [x, p, sigma, lam], [hess(x, p, sigma, lam)],
+                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    options = {"hess_lag": hess_lag, "print_time": False,
+               "ipopt": {"tol": tolerance, "max_iter": max_iterations, "print_level": 5 if verbose else 0,
+                         "sb": "yes"}}
+    solver = ca.nlpsol("uavwind_optimal", "ipopt", {"x": x, "p": p, "f": f(x, p), "g": g(x, p)}, options)
+    # The callbacks must outlive the solver (casadi holds references only).
+    solver._uavwind_callbacks = (f, g, hess)
+    _SOLVERS[key] = (nlp, solver, current)
+    return solver, current

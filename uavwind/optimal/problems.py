@@ -49,10 +49,13 @@ class Parameters(NamedTuple):
     Attributes:
         aircraft: the normalized ``Aircraft``.
         wind: the wind model's realization (its ``realize``), as a flight samples it.
+        t0: the flight's time at the transcription's t = 0 (normalized; a later window of a
+            flight samples a time-varying wind at its own time).
     """
 
     aircraft: Any
     wind: Any
+    t0: Any = np.float64(0.0)
 
 
 class Transcribed(NamedTuple):
@@ -89,7 +92,7 @@ def point_mass(wind_model, wind_of: Callable[[Any, Any], Any]):
     def rhs(s, c, t, g, p):
         state = FlightState(s[0:3], s[3], s[4], s[5])
         controls = Controls(c[0], c[1], c[2])
-        wind = wind_model.sample(wind_of(p.wind, g), state.position, t)
+        wind = wind_model.sample(wind_of(p.wind, g), state.position, t + p.t0)
         d = derivatives(state, controls, wind, wind_rates(state, wind), p.aircraft)
         return jnp.concatenate([d.position, jnp.stack([d.airspeed, d.heading, d.flight_path])])
 
@@ -156,39 +159,59 @@ def max_gain_loop(problem) -> Transcribed:
                  turn=problem.scales.angle(cfg["optimal"]["turn_deg"]), extra_bounds=([], []), extra_guess=[])
 
 
-def window_energy(problem) -> Transcribed:
-    """The energy a field offers over a window (issue #27, 2b): from the flight's initial
-    state (``FlightState`` of ``problem.model.initial``: the origin, the configured heading,
-    V_ref plus the offset, the reference flight path), over ``[optimal] window_s``, the
-    least mean energy-corrected power (int P dt - Delta(V^2/2) - int V sin(gamma) dt) / T,
-    a flight's own measure (``simulation.flight``), in the configured wind (realization 0).
-    ``[optimal] terminal``: ``"free"``; ``"energy_neutral"`` (h + V^2/(2g) back at its
-    initial value); or ``"steady"`` (V and gamma back at their initial values: the window
-    ends in the flight condition it began in).  A free end rewards an unsustainable final
-    state (in still air a low-lift arc beats trim power over a minute), so a bound on
-    strategies needs one of the others.  For a glider (P = 0) the objective is minus the
-    energy-height rate."""
-    cfg, settings, sc, a, tr, parameters = _setup(problem, 1)
+def initial_state(problem) -> np.ndarray:
+    """The flight's initial state (``problem.model.initial``) as a (6,) normalized vector."""
+    start = problem.model.initial
+    return np.r_[np.asarray(start.position, float), float(start.airspeed), float(start.heading), float(start.flight_path)]
+
+
+def window_energy(problem, seed: int = 0, state=None, time: float = 0.0, window: float | None = None,
+                  altitude_origin: float | None = None, guess=None, nodes: int | None = None) -> Transcribed:
+    """The energy a field offers over a window (issue #27, 2b): from a state of the flight
+    (default its initial state, ``initial_state``: the origin, the configured heading, V_ref
+    plus the offset, the reference flight path), over ``window`` (normalized; default
+    ``[optimal] window_s``), the least mean energy-corrected power (int P dt - Delta(V^2/2)
+    - int V sin(gamma) dt) / T, a flight's own measure (``simulation.flight``), in
+    realization ``seed`` of the configured wind (a sweep's seed index), from the flight's
+    ``time`` (normalized) on.  ``[optimal] terminal``: ``"free"``; ``"energy_neutral"``
+    (h + V^2/(2g) back at its initial value); or ``"steady"`` (V and gamma back at their
+    initial values: the window ends in the flight condition it began in).  A free end
+    rewards an unsustainable final state (in still air a low-lift arc beats trim power over
+    a minute), so a bound on strategies needs one of the others.  For a glider (P = 0) the
+    objective is minus the energy-height rate.  The heading range is relative to the
+    window's initial heading, the altitude band to ``altitude_origin`` (default the
+    window's initial altitude; ``optimal.bound`` passes the flight's).  ``guess``: the
+    initial guess's ``(states (points, 6), controls (points, 3))`` (default: straight,
+    steady flight at the initial state, at the mean power, through still air); ``nodes``:
+    the mesh (default ``[optimal] nodes``)."""
+    cfg, settings, sc, a, tr, parameters = _setup(problem, 1, seed, nodes)
+    parameters = parameters._replace(t0=np.float64(time))
     terminal = cfg["optimal"]["terminal"]
     nlp, rhs = _window_nlp(tr, problem.components.wind_model, terminal, parameters)
     rows = {"free": 0, "energy_neutral": 1, "steady": 2}[terminal]
-    lbz, ubz = _point_bounds(tr, sc, a, settings)
-    start = problem.model.initial
-    initial = np.r_[np.asarray(start.position, float), float(start.airspeed), float(start.heading), float(start.flight_path)]
+    initial = initial_state(problem) if state is None else np.asarray(state, float)
+    origin = initial.copy()
+    origin[2] = initial[2] if altitude_origin is None else altitude_origin
+    lbz, ubz = _point_bounds(tr, sc, a, settings, origin)
     lbz[:STATE] = ubz[:STATE] = initial
-    window = sc.time(cfg["optimal"]["window_s"])
+    window = sc.time(cfg["optimal"]["window_s"]) if window is None else float(window)
     lbz = np.concatenate([lbz, [window]])
     ubz = np.concatenate([ubz, [window]])
     intervals = tr.nodes - 1
     lbg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, settings.load_factor_min), np.zeros(rows)])
     ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, cfg["aircraft"]["load_factor_max"]),
                           np.zeros(rows)])
-    t = tr.times(window)
-    v, psi, gamma = initial[3], initial[4], initial[5]
-    states = np.stack([v * np.cos(gamma) * np.sin(psi) * t, v * np.cos(gamma) * np.cos(psi) * t, v * np.sin(gamma) * t,
-                       np.full_like(t, v), np.full_like(t, psi), np.full_like(t, gamma)], axis=1)
-    controls = np.stack([np.full_like(t, 0.5 * (float(a.power_min) + float(a.power_max))),
-                         np.full_like(t, np.cos(gamma) * float(level_lift_coefficient(a, v))), np.zeros_like(t)], axis=1)
+    if guess is None:
+        t = tr.times(window)
+        v, psi, gamma = initial[3], initial[4], initial[5]
+        states = np.stack([initial[0] + v * np.cos(gamma) * np.sin(psi) * t,
+                           initial[1] + v * np.cos(gamma) * np.cos(psi) * t, initial[2] + v * np.sin(gamma) * t,
+                           np.full_like(t, v), np.full_like(t, psi), np.full_like(t, gamma)], axis=1)
+        controls = np.stack([np.full_like(t, 0.5 * (float(a.power_min) + float(a.power_max))),
+                             np.full_like(t, np.cos(gamma) * float(level_lift_coefficient(a, v))), np.zeros_like(t)],
+                            axis=1)
+    else:
+        states, controls = guess
     z0 = np.clip(tr.pack(states, controls, [window]), lbz, ubz)
     decode = _decoder(tr, sc, a, extra=False)
     return Transcribed(nlp, tr, z0, lbz, ubz, lbg, ubg, decode, _bounds(cfg, settings), rhs, parameters)
@@ -216,12 +239,7 @@ def _window_nlp(tr: Transcription, wind_model, terminal: str, example: Parameter
     condition)."""
     rhs = point_mass(wind_model, _as_configured)
     last, ends = _ends(tr)
-    # Mean over the window: the transcription's own quadrature (trapezoid, or Simpson on the
-    # interleaved nodes and midpoints), weights summing to 1.
-    if tr.stride == 1:
-        weights = np.r_[0.5, np.ones(tr.points - 2), 0.5] / (tr.nodes - 1)
-    else:
-        weights = np.r_[1.0, np.tile([4.0, 2.0], tr.nodes - 1)[:-1], 1.0] / (6.0 * (tr.nodes - 1))
+    weights = tr.mean_weights()
     pointwise = Block(lambda u, w, p: w[:1] * (u[2:3] - u[0:1] * sincos(u[1:2])[0]),  # w (P - V sin gamma)
                       tr.point_index(np.arange(tr.points))[:, [3, 5, 6]], weights[:, None])
     speed_change = Block(lambda u, data, p: -(0.5 * (u[1:2] ** 2 - u[0:1] ** 2)) / u[2:3],  # - Delta(V^2/2) / T
@@ -284,27 +302,29 @@ def _ends(tr: Transcription):
     return last, np.concatenate([np.arange(tr.per_point), last + np.arange(tr.per_point)])[None, :]
 
 
-def _setup(problem, globals_: int):
+def _setup(problem, globals_: int, seed: int = 0, nodes: int | None = None):
     """What every problem starts from: ``(config, settings, scales, aircraft, transcription,
-    parameters)``; the wind is realization 0 of the base seed."""
+    parameters)``; the wind is realization ``seed`` of the base seed (a flight's, ``wind_key``)."""
     cfg = problem.config
     settings = _settings(cfg)
     sc, a = problem.scales, problem.model.aircraft
-    tr = Transcription(settings.method, settings.nodes, globals=globals_)
+    tr = Transcription(settings.method, settings.nodes if nodes is None else nodes, globals=globals_)
     wind_model = problem.components.wind_model
-    return cfg, settings, sc, a, tr, Parameters(a, wind_model.realize(problem.model.wind, _wind_key(problem)))
+    return cfg, settings, sc, a, tr, Parameters(a, wind_model.realize(problem.model.wind, wind_key(problem.base_seed, seed)))
 
 
-def _point_bounds(tr: Transcription, sc, a, settings):
+def _point_bounds(tr: Transcription, sc, a, settings, origin=None):
     """(lbz, ubz) of every point's state and controls (the globals' bounds appended by the
     caller): the aircraft's C_L, bank, power and V_max, the problem's lowest airspeed,
-    |gamma|, altitude band and heading range; x and y unbounded (1e5 ft)."""
+    |gamma|, altitude band and heading range, the band and the range about ``origin``'s
+    altitude and heading (default 0); x and y unbounded (1e5 ft about ``origin``'s)."""
+    x0, y0, h0, _, psi0, _ = np.zeros(STATE) if origin is None else origin
     big = sc.length(1e5)
     deg = sc.angle
-    lo_state = [-big, -big, sc.length(settings.altitude_band_ft[0]), sc.speed(settings.airspeed_min_fts),
-                deg(settings.heading_range_deg[0]), -deg(settings.flight_path_max_deg)]
-    hi_state = [big, big, sc.length(settings.altitude_band_ft[1]), float(a.v_max),
-                deg(settings.heading_range_deg[1]), deg(settings.flight_path_max_deg)]
+    lo_state = [x0 - big, y0 - big, h0 + sc.length(settings.altitude_band_ft[0]), sc.speed(settings.airspeed_min_fts),
+                psi0 + deg(settings.heading_range_deg[0]), -deg(settings.flight_path_max_deg)]
+    hi_state = [x0 + big, y0 + big, h0 + sc.length(settings.altitude_band_ft[1]), float(a.v_max),
+                psi0 + deg(settings.heading_range_deg[1]), deg(settings.flight_path_max_deg)]
     lo_control = [float(a.power_min), float(a.cl_min), -float(a.bank_max)]
     hi_control = [float(a.power_max), float(a.cl_max), float(a.bank_max)]
     return np.tile(lo_state + lo_control, tr.points), np.tile(hi_state + hi_control, tr.points)
@@ -336,11 +356,6 @@ def _bounds(cfg, settings) -> dict:
             "airspeed_fts": (settings.airspeed_min_fts, ac["v_max_fts"]),
             "flight_path_deg": (-settings.flight_path_max_deg, settings.flight_path_max_deg),
             "h_ft": tuple(settings.altitude_band_ft)}
-
-
-def _wind_key(problem):
-    """Realization 0 of the base seed, as a flight's (``wind.base.wind_key``)."""
-    return wind_key(problem.base_seed, 0)
 
 
 class _Settings(NamedTuple):

@@ -54,12 +54,19 @@ def sweep_attrs(plan) -> dict:
     }
 
 
+def grid_dims(plan, v) -> tuple:
+    """The grid dimensions of variable ``v``: the plan's, less ``strategy`` for a grid-only one."""
+    return plan.dims[1:] if v.grid_only else plan.dims
+
+
 def sweep_template(plan):
     """The plan's full dataset, every variable at its fill value (to be filled chunk by chunk)."""
     coords = sweep_coords(plan)
+    sizes = dict(zip(plan.dims, plan.shape))
     data = {
-        name: xr.Variable(plan.dims + v.dims, np.full(plan.shape + tuple(coords[d].size for d in v.dims), v.fill, v.dtype),
-                          v.attrs)
+        name: xr.Variable(grid_dims(plan, v) + v.dims,
+                          np.full(tuple(sizes[d] for d in grid_dims(plan, v)) + tuple(coords[d].size for d in v.dims),
+                                  v.fill, v.dtype), v.attrs)
         for name, v in plan.variables.items()
     }
     return xr.Dataset(data, coords=coords, attrs=sweep_attrs(plan))
@@ -108,7 +115,7 @@ def chunk_dataset(plan, chunk, arrays):
     Args:
         arrays: ``executor.run_chunk``'s ``{name: array shaped like the chunk's block}``.
     """
-    return xr.Dataset({name: (plan.dims + v.dims, arrays[name]) for name, v in plan.variables.items()})
+    return xr.Dataset({name: (grid_dims(plan, v) + v.dims, arrays[name]) for name, v in plan.variables.items()})
 
 
 def chunk_region(plan, chunk) -> dict:

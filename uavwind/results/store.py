@@ -48,7 +48,7 @@ from uavwind.errors import OutputError
 from uavwind.results.dataset import chunk_region, sweep_template
 from uavwind.results.provenance import code_hash, config_differences, config_hash
 from uavwind.results.simulation import SUMMARY_CSV, SWEEP_STORE, TRAJECTORY_NPZ
-from uavwind.results.variables import VARIABLES
+from uavwind.results.variables import BOUND_VARIABLES, VARIABLES
 from uavwind.runtime import versions
 
 MANIFEST = "manifest.json"
@@ -303,7 +303,7 @@ class Store:
                     if chunk.index in self.done:
                         region = chunk_region(self.plan, chunk)
                         for name in template.data_vars:
-                            sel = tuple(region[d] for d in self.plan.dims)
+                            sel = {d: region[d] for d in template[name].dims if d in region}
                             template[name][sel] = ds[name][sel].values
         except OSError as e:
             raise OutputError(f"{self.path}: cannot read the finished chunks ({e.strerror or e})") from None
@@ -486,6 +486,9 @@ def read_manifest(directory) -> dict | None:
     return _read_manifest(path) if (path / MANIFEST).exists() else None
 
 
+FILLS = {name: v.fill for name, v in {**VARIABLES, **BOUND_VARIABLES}.items()}
+
+
 def mask_unfinished(ds, manifest: dict | None):
     """``ds`` with the chunks ``manifest`` does not list set to missing values.
 
@@ -502,7 +505,7 @@ def mask_unfinished(ds, manifest: dict | None):
             continue
         region = {d: slice(*sl) for d, sl in slices.items()}
         for name, var in ds.data_vars.items():
-            ds[name][{d: r for d, r in region.items() if d in var.dims}] = VARIABLES[name].fill if name in VARIABLES else np.nan  # a strategy's output: float
+            ds[name][{d: r for d, r in region.items() if d in var.dims}] = FILLS.get(name, np.nan)  # a strategy's output: float
     ds.attrs["finished_chunks"] = len(listed)
     ds.attrs["complete"] = int(len(listed) == len(layout))
     return ds

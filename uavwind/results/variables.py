@@ -37,6 +37,8 @@ class Variable:
             normalized; ``problem``: the ``problem.Problem``, for ``scales`` (the only
             unit conversions) and ``schedule``).
         dims: dimensions after the grid's (``control``, ``event``).
+        grid_only: a value per grid point, not per strategy (the optimum: no ``strategy``
+            dimension; ``take`` gets a ``optimal.FlightBound`` of arrays, not a summary).
         dtype: dtype in the dataset.
         fill: the value of a trajectory not computed (yet).
         description: how the values are defined, where the long name does not say it all.
@@ -47,6 +49,7 @@ class Variable:
     long_name: str
     take: Callable[[Any, Any], np.ndarray] = field(repr=False)
     dims: tuple = ()
+    grid_only: bool = False
     dtype: np.dtype = np.dtype("float64")
     fill: Any = np.nan
     description: str = ""
@@ -95,6 +98,27 @@ VARIABLES: dict[str, Variable] = {v.name: v for v in (
     Variable("final_airspeed_fts", "ft/s", "final airspeed", lambda s, p: p.scales.to_fts(s.final.airspeed)),
 )}
 
+
+# The optimum of ``[bound]`` (``optimal.bound``): one per grid point of its subset, NaN (a
+# count -1) elsewhere.  Not a strategy's: the least any flight from the same start does.
+_OPTIMUM = "the optimum (optimal.bound: receding windows of [optimal] window_s, stitched)"
+BOUND_VARIABLES: dict[str, Variable] = {v.name: v for v in (
+    Variable("optimum_energy_corrected_power", "1", "optimum's energy-corrected mean power / (m g V_n)",
+             lambda b, p: b.energy_corrected_power, grid_only=True,
+             description=f"least energy-corrected mean power of {_OPTIMUM} from the flight's initial state in its wind; "
+                         "NaN where not computed or a window did not converge"),
+    Variable("optimum_mean_power", "1", "optimum's mean power / (m g V_n)", lambda b, p: b.mean_power, grid_only=True,
+             description="(1/T) int P dt of the same optimal trajectory"),
+    Variable("optimum_energy_rate_fts", "ft/s", "optimum's mean energy-height rate d/dt(h + V^2/2g)",
+             lambda b, p: p.scales.to_fts(b.mean_power - b.energy_corrected_power), grid_only=True,
+             description="mean power less energy-corrected power: the optimum's Delta(h + V^2/2g) / T"),
+    Variable("optimum_duration_s", "s", "flight time the optimum's windows cover",
+             lambda b, p: p.scales.to_seconds(b.duration), grid_only=True),
+    Variable("optimum_converged", "1", "optimum solved: 1 every window converged, 0 one did not, -1 not computed",
+             lambda b, p: b.converged.astype(np.int64), grid_only=True, **_COUNT),
+    Variable("optimum_iterations", "1", "IPOPT iterations of the optimum's windows together",
+             lambda b, p: b.iterations, grid_only=True, **_COUNT),
+)}
 
 
 def strategy_variables(strategies) -> dict[str, Variable]:
