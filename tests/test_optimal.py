@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 
+import uavwind
 from uavwind import api, cli, optimal
 
 
@@ -113,8 +114,7 @@ def test_the_energy_a_window_offers_is_no_worse_than_trim_and_its_replay_agrees(
     and the RK4 replay of its controls measures the same power (the mesh resolves it)."""
     from uavwind.model.aircraft import trim_power
 
-    ov = {"optimal.problem": "window_energy", "wind.model": "none", "optimal.nodes": 31,
-          "optimal.altitude_band_ft": [-1000.0, 1000.0]}
+    ov = STILL
     r = api.optimize(CONFIGS / "scaneagle.toml", ov)
     assert r.converged
     prob = api.problem(CONFIGS / "scaneagle.toml", ov)
@@ -123,11 +123,104 @@ def test_the_energy_a_window_offers_is_no_worse_than_trim_and_its_replay_agrees(
     tp, z = r.transcribed, r.solution.z
     rep = optimal.replay(tp, z, prob.scales.time(0.02))
     s, c, g = tp.transcription.unpack(z)
-    power = np.interp(rep.times, tp.transcription.times(g[0]), c[:, 0])
+    power = rep.controls[:, 0]  # as flown: Hermite-Simpson's quadratic between node, midpoint and node
     v, gamma, t = rep.states[:, 3], rep.states[:, 5], rep.times
     mean = lambda y: np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)) / t[-1]
     flown = mean(power) - mean(v * np.sin(gamma)) - 0.5 * (v[-1] ** 2 - v[0] ** 2) / t[-1]  # flight.py's measure
     assert flown == pytest.approx(r.energy_corrected_power, rel=5e-3)
+
+
+STILL = {"optimal.problem": "window_energy", "wind.model": "none", "optimal.nodes": 31,
+         "optimal.altitude_band_ft": [-1000.0, 1000.0]}  # the window test's NLP, compiled once for the tests below
+
+
+def test_a_steady_level_turn_at_a_given_bank_needs_the_closed_form_power():
+    """Airspeed, bank and flight path held (V = V0, mu = 25 deg, gamma = 0; at the last
+    point V and gamma by the window's steady end): the power and lift at every point are
+    those of the steady level turn, C_L = 1/(rho_bar V^2 cos mu) and P = rho_bar V^3 C_D0 +
+    K / (rho_bar V cos^2 mu), and the heading turns at tan(mu) / V (normalized units),
+    derived here from the force balance, not the code."""
+    prob = api.problem(CONFIGS / "scaneagle.toml", {**STILL, "optimal.heading_range_deg": [-1000.0, 1000.0]})
+    tp = optimal.PROBLEMS["window_energy"](prob)  # the minute turns 687 deg
+    tr = tp.transcription
+    mu = math.radians(25.0)
+    lbz, ubz = tp.lbz.copy(), tp.ubz.copy()
+    v0 = tp.lbz[3]
+    at = tr.point_index(np.arange(tr.points))
+    for column, value in ((3, v0), (5, 0.0)):  # V, gamma (the last point's: the terminal rows)
+        lbz[at[:-1, column]] = ubz[at[:-1, column]] = value
+    lbz[at[:, 8]] = ubz[at[:, 8]] = mu  # bank
+    solution = optimal.solve(tp.nlp, np.clip(tp.z0, lbz, ubz), lbz, ubz, tp.lbg, tp.ubg, tp.parameters)
+    assert solution.success
+    s, c, g = tr.unpack(solution.z)
+    a = prob.model.aircraft
+    rho, cd0, k = float(a.rho_bar), float(a.cd0), float(a.k)
+    lift = 1.0 / (rho * v0 ** 2 * math.cos(mu))
+    power = rho * v0 ** 3 * cd0 + k / (rho * v0 * math.cos(mu) ** 2)
+    # With the states held, Hermite-Simpson leaves a midpoint's control free to differ from
+    # its nodes' (V' = a at the nodes and -a/2 at the midpoint closes both defects); P enters
+    # V' and the objective linearly, so it may alternate along that flat direction (here by
+    # 4.6 %) with its Simpson mean fixed.  C_L agrees at every point to 1e-5, both means to 1e-8.
+    w = tr.mean_weights()
+    np.testing.assert_allclose(c[:, 1], lift, rtol=1e-5)
+    assert w @ c[:, 1] == pytest.approx(lift, rel=1e-8) and w @ c[:, 0] == pytest.approx(power, rel=1e-8)
+    np.testing.assert_allclose(s[:, 4] - s[0, 4], math.tan(mu) / v0 * tr.times(g[0]), rtol=1e-8, atol=1e-10)
+    assert solution.objective == pytest.approx(power, rel=1e-8)
+
+
+BOUND = {"wind.model": "none", "simulation.duration_s": 60.0, "sweep.strategies": ["reference", "airspeed"],
+         "sweep.headings_deg": [0.0, 180.0], "sweep.seeds": 2, "sweep.axes": {"aircraft.cd0": [0.02, 0.025]},
+         "optimal.altitude_band_ft": [-1000.0, 1000.0], "bound.seeds": 1, "bound.headings_deg": [0.0],
+         "bound.node_spacing_s": 2.0, "bound.starts_deg": [0.0]}  # 31 nodes: the NLP of the tests above
+
+
+def test_a_sweep_carries_the_optimum_at_its_subset_and_the_fraction_captured(tmp_path):
+    """[bound] on one seed and one heading of a 2 x 2 x 2 grid: the optimum is a variable of
+    results.zarr without a strategy dimension, computed for each axis value's own aircraft
+    (more drag, more power), never above the reference flight from the same start, and
+    missing (converged -1) off the subset; summary.csv lists it and the fraction captured."""
+    import pandas as pd
+
+    ds = api.sweep(CONFIGS / "quick.toml", BOUND, out=tmp_path / "b", figures=False, progress="quiet")
+    optimum = ds["optimum_energy_corrected_power"]
+    assert "strategy" not in optimum.dims and optimum.dims[-2:] == ("seed", "heading")
+    assert optimum.attrs["units"] == "1"
+    inside = dict(seed=0, heading=0)
+    assert (ds["optimum_converged"].isel(**inside) == 1).all()
+    assert (ds["optimum_converged"].isel(seed=1) == -1).all() and (ds["optimum_converged"].isel(heading=1) == -1).all()
+    assert np.isnan(optimum.isel(seed=1)).all() and np.isnan(optimum.isel(heading=1)).all()
+    low, high = optimum.isel(**inside).values
+    reference = ds["energy_corrected_power"].sel(strategy="reference").isel(**inside).values
+    assert low < high and np.all(optimum.isel(**inside).values <= reference * (1 + 1e-9))
+    disk = uavwind.open_sweep(tmp_path / "b")
+    np.testing.assert_array_equal(disk["optimum_energy_corrected_power"].values, optimum.values)
+    table = pd.read_csv(tmp_path / "b" / "summary.csv")
+    rows = table[(table.strategy == "optimum") & (table.measure == "energy_corrected_power")]
+    assert len(rows) == 2 * 2 and (rows.n_seeds == 1).all()  # 2 cd0 values x 2 references
+    assert {"captured_pct", "captured_ci_low_pct", "captured_ci_high_pct"} <= set(table.columns)
+    # The optimum's own benefit, from its definition: (P0 - P*) / P0 at the one point.
+    in_wind = rows[rows.reference == "in_wind"].benefit_pct.values
+    np.testing.assert_allclose(in_wind, np.round(100 * (reference - optimum.isel(**inside).values) / reference, 3),
+                               atol=1e-9)
+
+
+@pytest.mark.parametrize("overrides, needle", [
+    ({"bound.seeds": 3}, "at most [sweep] seeds = 2"),
+    ({"bound.headings_deg": [90.0]}, "not among the sweep's values"),
+    ({"bound.values": {"wind.sinusoidal.frequency_rad_per_ft": [0.001]}}, "not a [sweep] axis"),
+])
+def test_a_bound_off_the_grid_is_one_message_with_exit_2(overrides, needle, tmp_path, capsys):
+    sets = sum((["--set", f"{k}={json.dumps(v) if not isinstance(v, dict) else _toml_table(v)}"]
+                for k, v in {**BOUND, **overrides}.items()), [])
+    out = tmp_path / "r"
+    rc = cli.main(["sweep", str(CONFIGS / "quick.toml"), *sets, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def _toml_table(table: dict) -> str:
+    return "{" + ", ".join(f'"{k}" = {json.dumps(v)}' for k, v in table.items()) + "}"
 
 
 @functools.lru_cache(maxsize=None)  # each compiled once, for both tests below

@@ -268,7 +268,8 @@ CORE: dict[str, dict[str, Key]] = {
                                      example="[0.0, 1000.0]", default=[0.0, 1000.0]),
         "load_factor_min": number("lowest load factor L / (m g) along the optimum (the highest is "
                                   "aircraft.load_factor_max)", example="-2.0", default=-2.0),
-        "heading_range_deg": interval("[lowest, highest] heading along the optimum [deg]", example="[-225.0, 225.0]",
+        "heading_range_deg": interval("[lowest, highest] heading along the optimum [deg] (window_energy and the bound: "
+                                      "relative to the initial heading)", example="[-225.0, 225.0]",
                                       default=[-225.0, 225.0]),
         "window_s": number("window_energy: the window T [s] over which the energy a field offers is taken", 0,
                            lo_open=True, example="60.0", default=60.0),

@@ -130,6 +130,60 @@ def seed_statistics(per_seed: xr.DataArray, level: float = 0.95) -> xr.Dataset:
     })
 
 
+# The optimum's variable of each measure (``variables.BOUND_VARIABLES``; ``[bound]``).
+OPTIMUM = {"mean_power": "optimum_mean_power", "energy_corrected_power": "optimum_energy_corrected_power"}
+OPTIMUM_ROW = "optimum"  # its rows' strategy in summary.csv
+
+
+def has_optimum(ds: xr.Dataset) -> bool:
+    """Whether the sweep computed the optimum (``[bound] seeds`` > 0)."""
+    return OPTIMUM["energy_corrected_power"] in ds
+
+
+def _bound_headings(ds: xr.Dataset, measure: str) -> xr.DataArray:
+    """Where the optimum has a value and the reference flew (the headings every benefit
+    against the optimum is averaged over, paired)."""
+    return np.isfinite(ds[OPTIMUM[measure]]) & np.isfinite(ds[measure].sel(strategy="reference", drop=True))
+
+
+def optimum_benefit(ds: xr.Dataset, measure: str = "energy_corrected_power", reference: str = "in_wind") -> xr.DataArray:
+    """Per-seed benefit (P0 - P*) / P0 of the optimum (a fraction; no ``strategy``
+    dimension): P* its heading average, P0 the reference's over the same headings (or the
+    no-wind trim power); NaN where the optimum was not computed (or did not converge at any
+    heading of the seed)."""
+    valid = _bound_headings(ds, measure)
+    optimum = ds[OPTIMUM[measure]].where(valid).mean("heading")
+    if measure == "mean_power" and unpowered(ds):
+        return _described(xr.full_like(optimum, np.nan), f"benefit of the optimum's mean_power: {UNPOWERED}", "1")
+    if reference == "in_wind":
+        p0 = ds[measure].sel(strategy="reference", drop=True).where(valid).mean("heading")
+    elif reference == "no_wind":
+        p0 = xr.full_like(optimum, float(ds.attrs["trim_power"]))
+    else:
+        raise ValueError(f"reference must be one of {', '.join(REFERENCES)}, not {reference!r}")
+    return _described((p0 - optimum) / p0, f"benefit (P0 - P*) / P0 of the optimum, P* the heading average of its "
+                                           f"{measure}, against {REFERENCES[reference]}", "1")
+
+
+def fraction_captured(ds: xr.Dataset, measure: str = "energy_corrected_power", reference: str = "in_wind") -> xr.DataArray:
+    """Per-seed fraction of the optimum's benefit each strategy reaches, B_i / B*, both
+    averaged over the headings where the optimum, the strategy and the reference all have a
+    value (NaN where the optimum was not computed).  Above 1 where a strategy beat the
+    optimum found (IPOPT's optima are local, the mesh finite): it is then no bound there."""
+    valid = _bound_headings(ds, measure) & np.isfinite(ds[measure])
+    avg = ds[measure].where(valid).mean("heading")
+    optimum = ds[OPTIMUM[measure]].where(valid).mean("heading")
+    if reference == "in_wind":
+        p0 = ds[measure].sel(strategy="reference").where(valid).mean("heading")
+    else:
+        p0 = xr.full_like(avg, float(ds.attrs["trim_power"]))
+    fraction = (p0 - avg) / (p0 - optimum)
+    if measure == "mean_power" and unpowered(ds):
+        fraction = xr.full_like(fraction, np.nan)
+    return _described(fraction, f"fraction of the optimum's benefit captured, of {measure} against "
+                                f"{REFERENCES[reference]}", "1")
+
+
 # summary.csv gives benefits in percent to this many decimals (0.001 % is far below any
 # seed-to-seed spread; more digits would only be noise).
 PERCENT_DIGITS = 3
@@ -150,7 +204,10 @@ def summary_table(ds: xr.Dataset):
     dataset's order (``frequency`` written ``frequency_rad_per_ft``), ``benefit_pct`` (mean
     over seeds), ``ci_low_pct`` and ``ci_high_pct`` (its 95 % Student-t interval), all three
     in percent rounded to ``PERCENT_DIGITS`` decimals, ``n_seeds``, ``excluded`` and
-    ``outside_envelope`` (flights that left the flight envelope, over seeds and headings).  Every
+    ``outside_envelope`` (flights that left the flight envelope, over seeds and headings).
+    With the optimum (``has_optimum``): its rows (strategy ``optimum``; ``excluded``: its
+    grid points that did not converge) after each block's strategies, and the columns
+    ``captured_pct``, ``captured_ci_low_pct``, ``captured_ci_high_pct`` (``captured_table``).  Every
     (measure, reference) block lists its rows in one order: strategy as swept, then the grid
     axes, the last varying fastest.
     """
@@ -167,6 +224,52 @@ def summary_table(ds: xr.Dataset):
             # Transposed: xarray orders a result's dims by its operands, differently per reference.
             df = st.transpose(*order).to_dataframe(dim_order=order).reset_index()
             df = df[order + list(SUMMARY_COLUMNS)].rename(columns=SUMMARY_COLUMNS)
+            if has_optimum(ds):
+                df = pd.concat([df, _optimum_rows(ds, measure, reference, order)], ignore_index=True)
+            df.insert(0, "reference", reference)
+            df.insert(0, "measure", measure)
+            frames.append(df)
+    table = pd.concat(frames, ignore_index=True)
+    if has_optimum(ds):  # each strategy's fraction of the optimum's benefit, beside its benefit
+        captured = captured_table(ds).drop(columns="n_seeds").rename(columns={"frequency_rad_per_ft": "frequency"})
+        table = table.merge(captured, how="left", on=["measure", "reference", *order], sort=False)
+    return table.rename(columns={"frequency": "frequency_rad_per_ft"})
+
+
+# With the optimum: summary.csv's columns of the fraction captured (seed_statistics' names).
+CAPTURED_COLUMNS = {"mean": "captured_pct", "ci_low": "captured_ci_low_pct", "ci_high": "captured_ci_high_pct"}
+
+
+def _optimum_rows(ds, measure, reference, order):
+    """The optimum's rows (strategy ``optimum``, ``excluded``: its grid points that did not
+    converge) below a block's strategies, and the block's fraction-captured columns."""
+    grid = [d for d in order if d != "strategy"]
+    st = seed_statistics(optimum_benefit(ds, measure, reference))
+    failed = (ds["optimum_converged"] == 0).sum(("heading", "seed"))
+    rows = st.transpose(*grid).to_dataframe(dim_order=grid).reset_index()
+    for name in ("mean", "ci_low", "ci_high"):
+        rows[name] = (100 * rows[name]).round(PERCENT_DIGITS) + 0.0
+    rows = rows[grid + ["mean", "ci_low", "ci_high", "n_seeds"]].rename(columns=SUMMARY_COLUMNS)
+    rows["excluded"] = failed.transpose(*grid).values.ravel()
+    rows["outside_envelope"] = 0
+    rows.insert(0, "strategy", OPTIMUM_ROW)
+    return rows
+
+
+def captured_table(ds: xr.Dataset):
+    """The fraction of the optimum's benefit each strategy captures, per measure, reference,
+    strategy and grid point (columns ``measure``, ``reference``, ``strategy``, the grid axes,
+    ``captured_pct``, its 95 % interval over seeds, ``n_seeds``), as a pandas DataFrame."""
+    order = [d for d in ds["mean_power"].dims if d not in ("seed", "heading")]
+    frames = []
+    for measure in MEASURES:
+        for reference in REFERENCES:
+            st = seed_statistics(fraction_captured(ds, measure, reference))
+            for name in ("mean", "ci_low", "ci_high"):
+                st[name] = _percent(st[name])
+            df = st.transpose(*order).to_dataframe(dim_order=order).reset_index()
+            df = df[order + list(CAPTURED_COLUMNS) + ["n_seeds"]].rename(columns=CAPTURED_COLUMNS)
+            df = df[df["strategy"] != "reference"]
             df.insert(0, "reference", reference)
             df.insert(0, "measure", measure)
             frames.append(df)

@@ -11,6 +11,7 @@ import matplotlib
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+import xarray as xr  # noqa: E402
 
 from uavwind.config.validation import component_names
 from uavwind.errors import ConfigError, OutputError
@@ -185,6 +186,7 @@ _STYLE = {
     "heading": dict(ls=":", color="C2", marker="D"),
     "safeguarded": dict(ls="-.", color="C3", marker="P"),
     "exact": dict(ls=(0, (1, 1)), color="C4", marker="X"),
+    metrics.OPTIMUM_ROW: dict(ls="-", color="k", marker="*"),  # the bound, beside the strategies
 }
 _OTHER_LINES = ("-", "--", "-.", ":", (0, (3, 1, 1, 1, 1, 1)))
 _OTHER_MARKERS = ("*", "p", "h", "8", "d")
@@ -228,8 +230,10 @@ def _nearest_index(ds, dim) -> int:
     return nearest(list(ds[dim].values), _config_value(ds, dim))
 
 
+_CAPTURED = "captured"  # the fraction-captured panel of benefit_plot
 _MEASURE_TITLES = {"mean_power": "mean power (paper's measure)",
-                   "energy_corrected_power": "energy-corrected mean power"}
+                   "energy_corrected_power": "energy-corrected mean power",
+                   _CAPTURED: "fraction of the optimum's benefit captured"}
 _CLIPPED = "▲/▼ on an axis edge: the interval runs off the axis"
 _DODGED = " (strategies set slightly apart along x)"
 
@@ -294,18 +298,32 @@ def benefit_plot(ds):
     x_dim = axes_[0] if categorical else x_dim
     further = [d for d in axes_ if d != x_dim]
     combos = list(itertools.product(*[range(ds.sizes[d]) for d in further])) or [()]
-    names = [s for s in ds["strategy"].values if s != "reference"]
-    stats = {m: 100 * metrics.seed_statistics(metrics.benefit(ds, m, "in_wind")).sel(strategy=names)[["mean", "ci_low", "ci_high"]]
+    strategies = [s for s in ds["strategy"].values if s != "reference"]
+    columns = ["mean", "ci_low", "ci_high"]
+    stats = {m: 100 * metrics.seed_statistics(metrics.benefit(ds, m, "in_wind")).sel(strategy=strategies)[columns]
              for m in metrics.MEASURES}
-    ylim = mean_limits([st["mean"].values for st in stats.values()])  # one range on every panel
+    bound = metrics.has_optimum(ds)
+    names = strategies + ([metrics.OPTIMUM_ROW] if bound else [])
+    panels = list(metrics.MEASURES)
+    if bound:  # the optimum's benefit as one more series, and a panel of the fraction of it each strategy captures
+        for m in metrics.MEASURES:
+            optimum = 100 * metrics.seed_statistics(metrics.optimum_benefit(ds, m, "in_wind"))[columns]
+            stats[m] = xr.concat([stats[m], optimum.expand_dims(strategy=[metrics.OPTIMUM_ROW])], "strategy")
+        stats[_CAPTURED] = 100 * metrics.seed_statistics(
+            metrics.fraction_captured(ds, "energy_corrected_power", "in_wind")).sel(strategy=strategies)[columns]
+        panels.append(_CAPTURED)
+    ylim = mean_limits([stats[m]["mean"].values for m in metrics.MEASURES])  # one range on the benefit panels
     n = int(ds.sizes["seed"])
-    fig, grid = plt.subplots(len(combos), 2, figsize=(11, 4.2 * len(combos)), squeeze=False, constrained_layout=True)
+    fig, grid = plt.subplots(len(combos), len(panels), figsize=(5.5 * len(panels), 4.2 * len(combos)), squeeze=False,
+                             constrained_layout=True)
     clipped = False
     for row, combo in zip(grid, combos):
         where = dict(zip(further, combo))
         note = ", ".join(f"{_label(ds, d)} = {ds[d].values[i]}" for d, i in where.items())
-        for ax, measure in zip(row, metrics.MEASURES):
+        for ax, measure in zip(row, panels):
             st = stats[measure].isel(where)
+            names = strategies if measure == _CAPTURED else strategies + ([metrics.OPTIMUM_ROW] if bound else [])
+            panel_ylim = mean_limits([st["mean"].values]) if measure == _CAPTURED else ylim
             if x_dim is None:
                 x = np.arange(len(names))
             else:
@@ -314,10 +332,10 @@ def benefit_plot(ds):
                 r = st.sel(strategy=name)
                 if x_dim is None:
                     r = r.expand_dims("strategy")
-                    clipped |= _intervals(ax, x[i:i + 1], r, name, i, ylim)
+                    clipped |= _intervals(ax, x[i:i + 1], r, name, i, panel_ylim)
                 else:
-                    clipped |= _intervals(ax, dodged(x, i, len(names), not categorical and _log_scale(x)), r, name, i, ylim,
-                                          joined=not categorical)
+                    clipped |= _intervals(ax, dodged(x, i, len(names), not categorical and _log_scale(x)), r, name, i,
+                                          panel_ylim, joined=not categorical)
             ax.axhline(0, color="k", lw=0.6)
             empty = not np.isfinite(st["mean"].sel(strategy=names).values).any()
             if empty:  # every flight non-finite (or not computed yet), or no power: say so, and give the axis its range
@@ -334,8 +352,12 @@ def benefit_plot(ds):
                 if _log_scale(ds[x_dim].values):
                     ax.set_xscale("log")
                 ax.set_xlabel(_label(ds, x_dim))
-            ax.set_ylim(*ylim)
-            ax.set_ylabel(f"benefit B of {measure} [%]\nmean over {n} seeds, vs the in-wind reference", fontsize=9)
+            ax.set_ylim(*panel_ylim)
+            if measure == _CAPTURED:
+                ax.set_ylabel(f"fraction of the optimum's benefit [%]\nmean over {n} seeds, energy-corrected", fontsize=9)
+                ax.axhline(100, color="k", lw=0.6, ls="--")
+            else:
+                ax.set_ylabel(f"benefit B of {measure} [%]\nmean over {n} seeds, vs the in-wind reference", fontsize=9)
             ax.set_title(_MEASURE_TITLES.get(measure, measure) + (f"\n{note}" if note else ""), fontsize=10)
             ax.grid(alpha=0.3, which="both")
     grid[0][0].legend(fontsize=8)

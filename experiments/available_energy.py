@@ -1,0 +1,166 @@
+"""The energy a wind field offers, and how much of it the strategies capture: write the
+"Available energy" section of experiments/REPORT.md (issue #27, item 6).
+
+    python experiments/available_energy.py --resume              # the sweeps (about an hour here), then the section
+    python experiments/available_energy.py --resume --only glider  # one sweep (run several side by side)
+    python experiments/available_energy.py --from-results        # the section from --out, no simulation
+
+Each sweep flies the strategies and computes the optimum (``[bound]``: ``optimal.bound``,
+the whole flight as one transcription, four initial guesses) at every grid point, from the
+same initial state in the same wind: the paper's sinusoidal family at five frequencies, the
+sinusoidal vertical gust at three wavelengths, the linear shear layer with Zhao's glider,
+and MIL-spec turbulence (light, moderate).  Flights are 120 s (turbulence 60 s), shorter
+than the other sections' 1200 s: the optimum of a whole flight is one NLP whose mesh must
+resolve the wind, and its cost grows with the flight.  The optimum is a local optimum (the
+best of its starts), so a strategy can beat it: where one does, the table says so.  The
+statements are made from the numbers; nothing here is tuned.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+import uavwind
+from uavwind.results import metrics, plots
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from realistic_wind import code_hash_of, parser, run, write_section  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+SECTION = "## Available energy"
+NEXT = "## Health"
+SHORT = {"simulation.duration_s": 120.0, "bound.seeds": 4}
+EVERY_90 = {"start": 0.0, "stop": 360.0, "step": 90.0}
+RUNS = (
+    ("sinusoid", "paper.toml", {
+        **SHORT, "sweep.strategies": ["reference", "airspeed+heading", "exact", "horizon", "clairvoyant"],
+        "sweep.headings_deg": EVERY_90, "sweep.seeds": 4,
+        "sweep.axes": {"wind.sinusoidal.frequency_rad_per_ft": [1e-4, 3e-4, 1e-3, 3e-3, 1e-2]},
+        "optimal.altitude_band_ft": [-100.0, 100.0]}),
+    ("vertical_gust", "vertical_gust.toml", {
+        **SHORT, "sweep.strategies": ["reference", "exact", "exact_3d", "horizon_3d", "clairvoyant_3d"],
+        "sweep.headings_deg": EVERY_90, "sweep.axes": {"wind.gust.length_ft": [1000.0, 3000.0, 10000.0]},
+        "guidance.altitude_band_ft": [-100.0, 100.0], "optimal.altitude_band_ft": [-100.0, 100.0]}),
+    # The layer's ground is 100 ft below the start: the bands keep the flights above it.
+    ("glider", "glider.toml", {
+        **SHORT, "bound.seeds": 1, "sweep.strategies": ["reference", "exact_3d", "horizon_3d", "clairvoyant_3d"],
+        "sweep.headings_deg": EVERY_90, "sweep.axes": {"wind.boundary_layer.shear_per_s": [0.0, 0.04, 0.0636, 0.1, 0.2]},
+        "guidance.altitude_band_ft": [-90.0, 500.0], "optimal.altitude_band_ft": [-90.0, 500.0],
+        "bound.node_spacing_s": 0.75}),
+    # Waves down to 80 ft pass in about a second: a finer mesh, a shorter flight, two starts.
+    ("turbulence", "turbulence.toml", {
+        "simulation.duration_s": 60.0, "bound.seeds": 4, "sweep.seeds": 4,
+        "sweep.strategies": ["reference", "airspeed", "airspeed+heading", "horizon", "clairvoyant"],
+        "sweep.headings_deg": [0.0, 180.0], "sweep.axes": {"wind.turbulence.intensity": ["light", "moderate"]},
+        "optimal.altitude_band_ft": [-300.0, 300.0], "bound.node_spacing_s": 0.5, "bound.starts_deg": [0.0, 90.0]}),
+)
+TITLES = {"sinusoid": "The paper's sinusoidal family", "vertical_gust": "Sinusoidal vertical gust",
+          "glider": "Shear layer: Zhao's glider", "turbulence": "Turbulence (von Karman, MIL-spec)"}
+BOUNDS = ("clairvoyant", "clairvoyant_3d")  # planners flown in the true field: not real-time
+
+
+def ci(mean, low, high) -> str:
+    if not np.isfinite(mean):
+        return "-"
+    return f"{mean:+.2f} % [{low:+.2f}, {high:+.2f}]" if np.isfinite(low) else f"{mean:+.2f} %"
+
+
+def section_lines(name: str, ds) -> list[str]:
+    """The table of one sweep: per axis value, the optimum's energy-corrected benefit, the
+    best real-time strategy's and the clairvoyant's, and the fractions they capture."""
+    cfg = ds.uavwind.config
+    axis = plots.grid_axes(ds)[0]
+    measure, reference = "energy_corrected_power", "in_wind"
+    table = metrics.summary_table(ds)
+    table = table[(table.measure == measure) & (table.reference == reference)]
+    column = "frequency_rad_per_ft" if axis == "frequency" else axis
+    strategies = [s for s in ds["strategy"].values if s != "reference"]
+    realtime = [s for s in strategies if s not in BOUNDS]
+    clair = next((s for s in strategies if s in BOUNDS), None)
+    b = cfg["bound"]
+    converged = int((ds["optimum_converged"] == 1).sum())
+    computed = int((ds["optimum_converged"] >= 0).sum())
+    lines = [f"### {TITLES[name]}", "",
+             f"`configs/{cfg['extends'] if 'extends' in cfg else name}` as the run says: grid {ds.sizes['strategy']} "
+             f"strategies x {ds.sizes[axis]} values of {axis} x {ds.sizes['seed']} seeds x {ds.sizes['heading']} headings, "
+             f"{cfg['simulation']['duration_s']:g} s flights at {1 / cfg['simulation']['dt_s']:g} Hz; the optimum at every "
+             f"grid point ({computed}; converged {converged}), mesh nodes {b['node_spacing_s']:g} s apart "
+             f"({cfg['optimal']['method']}), {len(b['starts_deg'])} starts (the closed loop turned by "
+             f"{', '.join(f'{x:g}' for x in b['starts_deg'])} deg), terminal {cfg['optimal']['terminal']!r}, altitude "
+             f"band {cfg['optimal']['altitude_band_ft']} ft; wall time {ds.attrs['wall_time_s']:.0f} s on "
+             f"{ds.attrs.get('devices', '?')} CPU devices (shared); code hash {code_hash_of(ds)[:12]}.", "",
+             "Energy-corrected benefit against the reference in the same wind, mean over seeds [95 % interval]; "
+             "fraction: of the optimum's benefit, per seed, then averaged:", "",
+             f"| {axis} | optimum | best real-time | its fraction | " + (f"{clair} | its fraction |" if clair else ""),
+             "| --- | --- | --- | --- |" + (" --- | --- |" if clair else "")]
+    beaten = []
+    for value in ds[axis].values:
+        rows = table[table[column] == value]
+        opt = rows[rows.strategy == metrics.OPTIMUM_ROW].iloc[0]
+        real = rows[rows.strategy.isin(realtime)]
+        best = real.loc[real.benefit_pct.idxmax()]
+        cells = [f"{value:g}" if isinstance(value, float) else str(value),
+                 ci(opt.benefit_pct, opt.ci_low_pct, opt.ci_high_pct),
+                 f"{best.strategy}: " + ci(best.benefit_pct, best.ci_low_pct, best.ci_high_pct),
+                 ci(best.captured_pct, best.captured_ci_low_pct, best.captured_ci_high_pct)]
+        if clair:
+            c = rows[rows.strategy == clair].iloc[0]
+            cells += [ci(c.benefit_pct, c.ci_low_pct, c.ci_high_pct), ci(c.captured_pct, c.captured_ci_low_pct,
+                                                                         c.captured_ci_high_pct)]
+        lines.append("| " + " | ".join(cells) + " |")
+        for _, r in rows[rows.strategy.isin(strategies)].iterrows():
+            if np.isfinite(r.captured_pct) and r.captured_pct > 100:
+                beaten.append(f"{r.strategy} at {value:g} ({r.captured_pct:.1f} %)")
+    # Per flight: how often a strategy's flight beat the optimum of its own start.
+    per_flight = ds[measure].sel(strategy=strategies) < ds[metrics.OPTIMUM[measure]]
+    lines += ["", f"* Flights whose energy-corrected power is below the optimum of their own start: "
+              f"{int(per_flight.sum())} of {int(np.isfinite(ds[metrics.OPTIMUM[measure]]).sum()) * len(strategies)}"
+              + (f"; strategies above 100 % of the optimum's benefit: {', '.join(beaten)}" if beaten else "") + "."]
+    if metrics.unpowered(ds):
+        rate = ds["optimum_energy_rate_fts"].mean(("seed", "heading"))
+        ref = ds["energy_rate_fts"].sel(strategy="reference").mean(("seed", "heading"))
+        lines.append("* Energy-height rate [ft/s], optimum / reference (mean over headings): " + ", ".join(
+            f"{v:g}: {float(rate.sel({axis: v})):+.2f} / {float(ref.sel({axis: v})):+.2f}" for v in ds[axis].values)
+            + " (an energy-neutral flight: 0; benefit 100 %).")
+    return lines + [""]
+
+
+def main(argv=None):
+    ap = parser(__doc__, "available_energy")
+    ap.add_argument("--only", choices=[r[0] for r in RUNS], help="run one sweep, write no section")
+    args = ap.parse_args(argv)
+    uavwind.setup()
+    out = Path(args.out)
+    runs = {}
+    for name, config, over in RUNS:
+        if args.only and name != args.only:
+            continue
+        runs[name] = uavwind.open_sweep(out / name) if args.from_results else run(config, out / name, args.resume, over)
+    if args.only:
+        return 0
+    figs = Path(args.report).parent / "figures"
+    figs.mkdir(exist_ok=True)
+    fig = plots.benefit_plot(runs["sinusoid"])
+    fig.savefig(figs / "available_energy_sinusoid.png", dpi=110)
+    plt.close(fig)
+    lines = [SECTION, "",
+             "How much energy the wind offers a flight, and how much of it the strategies take (issue #27): the optimum "
+             "(`[bound]`, `uavwind/optimal/bound.py`) is the least energy-corrected power of any flight of the same "
+             "point mass from the same initial state in the same wind realization, over the whole flight, ending in "
+             "its initial airspeed and flight path, within the aircraft's bounds (C_L, bank, power, V_max, load "
+             "factor) and an altitude band, with no actuator rate limits; IPOPT's local optimum, the best of several "
+             "initial guesses (the reference's own closed-loop flight first).", ""]
+    for name, _, _ in RUNS:
+        lines += section_lines(name, runs[name])
+    lines += ["![available energy, sinusoid](figures/available_energy_sinusoid.png)", ""]
+    write_section(Path(args.report), lines, SECTION, NEXT)
+    print(f"wrote the {SECTION[3:]} section of {args.report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
