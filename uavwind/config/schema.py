@@ -172,11 +172,13 @@ def interval(doc, lo=None, example="", **options):
 
 
 
-def number_list(doc, example="", **options):
-    """A list of distinct finite numbers (empty allowed)."""
+def number_list(doc, example="", empty: str | None = "all", **options):
+    """A list of distinct finite numbers; ``empty``: what an empty one means (``None``: refused)."""
     def check(v):
         ok = isinstance(v, list) and all(is_number(x) and math.isfinite(x) for x in v) and len(set(v)) == len(v)
-        return None if ok else "a list of distinct numbers (empty: all)"
+        if ok and (v or empty is not None):
+            return None
+        return "a list of distinct numbers" + (f" (empty: {empty})" if empty is not None else ", at least one")
 
     return Key(check, doc, example, **options)
 
@@ -290,19 +292,19 @@ CORE: dict[str, dict[str, Key]] = {
     "bound": {
         "seeds": integer("the optimum beside the strategies in a sweep (optimal.bound): on the first N seed indices "
                          "(0: no bound)", 0, example="2", default=0),
-        "headings_deg": number_list("the sweep headings it is computed at [deg] (each one of [sweep] headings_deg; "
-                                    "empty: every heading)", example="[0.0, 90.0]", default=[]),
-        "values": value_subsets("the values of each sweep axis it is computed at (each one of the axis's values; "
-                                "an axis not named: every value)",
+        "headings_deg": number_list("the sweep headings the optimum is computed at, each one of the sweep's "
+                                    "headings_deg (empty: every heading) [deg]", example="[0.0, 90.0]", default=[]),
+        "values": value_subsets("the values of each sweep axis the optimum is computed at (each one of the axis's "
+                                "values; an axis not named: every value)",
                                 example='{"wind.sinusoidal.frequency_rad_per_ft" = [0.001]}', default={}),
-        "window_s": number("the optimum's window [s]: 0, the whole flight as one transcription (a bound on every "
-                           "flight from the same start); else receding windows stitched (each ending as [optimal] "
-                           "terminal says: a greedy sequence, not a bound)", 0, example="0.0", default=0.0),
-        "node_spacing_s": number("time between the transcription's mesh nodes [s] (its resolution; the nodes of a "
-                                 "window follow from it)", 0, lo_open=True, example="1.5", default=1.5),
+        "window_s": number("the optimum's window: 0, the whole flight as one transcription (a bound on every flight "
+                           "from the same start); else receding windows stitched, each ending as optimal.terminal "
+                           "says (greedy: no bound) [s]", 0, example="0.0", default=0.0),
+        "node_spacing_s": number("time between the transcription's mesh nodes, its resolution (a window's nodes follow "
+                                 "from it) [s]", 0, lo_open=True, example="1.5", default=1.5),
         "starts_deg": number_list("initial guesses, each the closed loop turning to the window's initial heading plus "
-                                  "this offset [deg]; the best converged solution is kept (IPOPT finds local optima)",
-                                  example="[0.0, -90.0, 90.0, 180.0]", default=[0.0, -90.0, 90.0, 180.0]),
+                                  "this offset; the best converged solution is kept (IPOPT finds local optima) [deg]",
+                                  example="[0.0, -90.0, 90.0, 180.0]", default=[0.0, -90.0, 90.0, 180.0], empty=None),
         "windows": integer("with window_s > 0: windows stitched per flight (0: as many as cover the flight)", 0,
                            example="0", default=0),
     },
