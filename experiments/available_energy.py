@@ -25,6 +25,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import uavwind
+from uavwind import optimal
+from uavwind.optimal import bound, problems
 from uavwind.results import metrics, plots
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -85,7 +87,8 @@ def section_lines(name: str, ds) -> list[str]:
     converged = int((ds["optimum_converged"] == 1).sum())
     computed = int((ds["optimum_converged"] >= 0).sum())
     lines = [f"### {TITLES[name]}", "",
-             f"`configs/{cfg['extends'] if 'extends' in cfg else name}` as the run says: grid {ds.sizes['strategy']} "
+             f"`configs/{dict((r[0], r[1]) for r in RUNS)[name]}` with the overrides of its entry in "
+             f"`experiments/available_energy.py`: grid {ds.sizes['strategy']} "
              f"strategies x {ds.sizes[axis]} values of {axis} x {ds.sizes['seed']} seeds x {ds.sizes['heading']} headings, "
              f"{cfg['simulation']['duration_s']:g} s flights at {1 / cfg['simulation']['dt_s']:g} Hz; the optimum at every "
              f"grid point ({computed}; converged {converged}), mesh nodes {b['node_spacing_s']:g} s apart "
@@ -129,6 +132,35 @@ def section_lines(name: str, ds) -> list[str]:
     return lines + [""]
 
 
+def replay_check(name: str, ds, value) -> dict:
+    """The optimum of one grid point (seed 0, the first heading, axis value ``value``) solved
+    again from its best start and its controls flown open loop by the flights' RK4 at 50 Hz
+    (``optimal.replay``): the replay's energy-corrected power against the optimum's, and
+    how far the replay strays (open-loop flight drifts: an upper bound on the mesh's error)."""
+    cfg = ds.uavwind.config
+    axis_key = next(iter(cfg["sweep"]["axes"]))
+    prob = uavwind.problem(cfg, {axis_key: value, "simulation.heading_deg": float(ds["heading"].values[0])})
+    window, _, nodes = bound.windows_of(prob)
+    state = problems.initial_state(prob)
+    best = None
+    for offset in cfg["bound"]["starts_deg"]:
+        guess = bound.steady_guess(prob, 0, state, 0.0, window, nodes, prob.scales.angle(offset))
+        tp = problems.window_energy(prob, 0, state=state, window=window, guess=guess, nodes=nodes)
+        solution = optimal.solve(tp.nlp, tp.z0, tp.lbz, tp.ubz, tp.lbg, tp.ubg, tp.parameters)
+        if solution.success and (best is None or solution.objective < best[1].objective):
+            best = (tp, solution)
+    tp, solution = best
+    flown = optimal.replay(tp, solution.z, prob.scales.time(cfg["simulation"]["dt_s"]))
+    t, v, gamma, power = flown.times, flown.states[:, 3], flown.states[:, 5], flown.controls[:, 0]
+    mean = lambda y: np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)) / t[-1]
+    replayed = mean(power) - mean(v * np.sin(gamma)) - 0.5 * (v[-1] ** 2 - v[0] ** 2) / t[-1]  # flight.py's measure
+    s, _, g = tp.transcription.unpack(solution.z)
+    at = tp.transcription.times(g[0])
+    strayed = np.abs(np.stack([np.interp(at, t, flown.states[:, i]) for i in range(6)], axis=1) - s)
+    return {"value": value, "optimum": solution.objective, "replay": float(replayed),
+            "feet": float(prob.scales.to_feet(strayed[:, :3].max()))}
+
+
 def main(argv=None):
     ap = parser(__doc__, "available_energy")
     ap.add_argument("--only", choices=[r[0] for r in RUNS], help="run one sweep, write no section")
@@ -154,8 +186,21 @@ def main(argv=None):
              "its initial airspeed and flight path, within the aircraft's bounds (C_L, bank, power, V_max, load "
              "factor) and an altitude band, with no actuator rate limits; IPOPT's local optimum, the best of several "
              "initial guesses (the reference's own closed-loop flight first).", ""]
+    checks = []
     for name, _, _ in RUNS:
         lines += section_lines(name, runs[name])
+        axis = plots.grid_axes(runs[name])[0]
+        for value in (runs[name][axis].values[0], runs[name][axis].values[-1]):
+            r = replay_check(name, runs[name], value.item() if hasattr(value, "item") else value)
+            swept = float(runs[name]["optimum_energy_corrected_power"].sel({axis: value}).isel(seed=0, heading=0))
+            checks.append(f"{name} at {r['value']}: {r['optimum']:.6f} / {r['replay']:.6f} "
+                          f"({100 * (r['replay'] / r['optimum'] - 1):+.2f} %, strays up to {r['feet']:.0f} ft; "
+                          f"the sweep's optimum there {swept:.6f})")
+    lines += ["### The mesh, checked by replay", "",
+              "The optimum of seed 0 at the first heading, at the first and last value of each sweep, solved again "
+              "and its controls flown open loop by the flights' RK4 at 50 Hz (`optimal.replay`): energy-corrected "
+              "power, optimum / replay (the replay's departure from the optimum's points grows along the flight, as "
+              "open-loop flight does):", ""] + [f"* {c}" for c in checks] + [""]
     lines += ["![available energy, sinusoid](figures/available_energy_sinusoid.png)", ""]
     write_section(Path(args.report), lines, SECTION, NEXT)
     print(f"wrote the {SECTION[3:]} section of {args.report}")

@@ -27,6 +27,7 @@ from uavwind.results import dataset, metrics, plots
 from uavwind.results import store as store_mod
 from uavwind.results.metrics import nearest
 from uavwind.results.simulation import fly
+from uavwind.optimal.bound import windows_of
 from uavwind.simulation.problem import normalize
 from uavwind.montecarlo import backends, cost, executor
 
@@ -209,6 +210,12 @@ def _estimate(plan, config, overrides: Mapping, resume_dir, devices, backend: st
             notes.append(f"{config} has no [sweep] table of its own: it runs {default}the [sweep] of {origin.name}"
                          + (" with the overrides given" if changed else ""))
     n_devices = len(executor.devices(devices))
+    if plan.bound is not None:
+        window, count, nodes = windows_of(plan.problem)
+        solves = plan.bound.points * count * len(plan.config["bound"]["starts_deg"])
+        notes.append(f"not in the estimate: the optimum ([bound]) at {plan.bound.points} grid points, {solves} IPOPT solves "
+                     f"of {nodes} nodes (about 2 s each at 81 nodes on a 2-core machine, more with the nodes and the "
+                     "wind's cost; about 25 s of compile per mesh)")
     if backend != "local":
         notes.append(f"note: the time is estimated for {n_devices} local devices; the Dask workers' speed is not known here")
     manifest = store_mod.read_manifest(resume_dir) if resume_dir is not None and Path(resume_dir).is_dir() else None
