@@ -100,7 +100,7 @@ def section_lines(name: str, ds) -> list[str]:
              "fraction: of the optimum's benefit, per seed, then averaged:", "",
              f"| {axis} | optimum | best real-time | its fraction | " + (f"{clair} | its fraction |" if clair else ""),
              "| --- | --- | --- | --- |" + (" --- | --- |" if clair else "")]
-    beaten = []
+    beaten, summary = [], {"optimum": [], "real": [], "clair": []}
     for value in ds[axis].values:
         rows = table[table[column] == value]
         opt = rows[rows.strategy == metrics.OPTIMUM_ROW].iloc[0]
@@ -115,12 +115,26 @@ def section_lines(name: str, ds) -> list[str]:
             cells += [ci(c.benefit_pct, c.ci_low_pct, c.ci_high_pct), ci(c.captured_pct, c.captured_ci_low_pct,
                                                                          c.captured_ci_high_pct)]
         lines.append("| " + " | ".join(cells) + " |")
+        label = f"{value:g}" if isinstance(value, float) else str(value)
+        summary["optimum"].append((opt.ci_low_pct > 0, label))
+        summary["real"].append((best.captured_pct, best.strategy, label))
+        if clair:
+            summary["clair"].append((rows[rows.strategy == clair].iloc[0].captured_pct, clair, label))
         for _, r in rows[rows.strategy.isin(strategies)].iterrows():
             if np.isfinite(r.captured_pct) and r.captured_pct > 100:
                 beaten.append(f"{r.strategy} at {value:g} ({r.captured_pct:.1f} %)")
+    significant = [label for ok, label in summary["optimum"] if ok]
+    lines += ["", f"* The optimum gains significantly (interval above zero) at {len(significant)} of {ds.sizes[axis]} "
+              f"values ({', '.join(significant) or 'none'})."]
+    for key, what in (("real", "the best real-time strategy"), ("clair", "the clairvoyant planner")):
+        finite = [x for x in summary[key] if np.isfinite(x[0])]
+        if finite:
+            top = max(finite, key=lambda x: x[0])
+            lines.append(f"* Largest fraction captured by {what}: {top[0]:+.1f} % ({top[1]} at {top[2]}); "
+                         f"smallest {min(x[0] for x in finite):+.1f} %.")
     # Per flight: how often a strategy's flight beat the optimum of its own start.
     per_flight = ds[measure].sel(strategy=strategies) < ds[metrics.OPTIMUM[measure]]
-    lines += ["", f"* Flights whose energy-corrected power is below the optimum of their own start: "
+    lines += [f"* Flights whose energy-corrected power is below the optimum of their own start: "
               f"{int(per_flight.sum())} of {int(np.isfinite(ds[metrics.OPTIMUM[measure]]).sum()) * len(strategies)}"
               + (f"; strategies above 100 % of the optimum's benefit: {', '.join(beaten)}" if beaten else "") + "."]
     if metrics.unpowered(ds):
@@ -129,7 +143,7 @@ def section_lines(name: str, ds) -> list[str]:
         lines.append("* Energy-height rate [ft/s], optimum / reference (mean over headings): " + ", ".join(
             f"{v:g}: {float(rate.sel({axis: v})):+.2f} / {float(ref.sel({axis: v})):+.2f}" for v in ds[axis].values)
             + " (an energy-neutral flight: 0; benefit 100 %).")
-    return lines + [""]
+    return lines + [""], summary
 
 
 def replay_check(name: str, ds, value) -> dict:
@@ -186,9 +200,13 @@ def main(argv=None):
              "its initial airspeed and flight path, within the aircraft's bounds (C_L, bank, power, V_max, load "
              "factor) and an altitude band, with no actuator rate limits; IPOPT's local optimum, the best of several "
              "initial guesses (the reference's own closed-loop flight first).", ""]
-    checks = []
+    checks, body, gains, captured = [], [], 0, []
     for name, _, _ in RUNS:
-        lines += section_lines(name, runs[name])
+        part, summary = section_lines(name, runs[name])
+        body += part
+        gains += sum(ok for ok, _ in summary["optimum"])
+        captured += [x[0] for x in summary["real"] if np.isfinite(x[0])]
+        total = sum(len(runs[n][plots.grid_axes(runs[n])[0]]) for n, _, _ in RUNS)
         axis = plots.grid_axes(runs[name])[0]
         for value in (runs[name][axis].values[0], runs[name][axis].values[-1]):
             r = replay_check(name, runs[name], value.item() if hasattr(value, "item") else value)
@@ -196,6 +214,13 @@ def main(argv=None):
             checks.append(f"{name} at {r['value']}: {r['optimum']:.6f} / {r['replay']:.6f} "
                           f"({100 * (r['replay'] / r['optimum'] - 1):+.2f} %, strays up to {r['feet']:.0f} ft; "
                           f"the sweep's optimum there {swept:.6f})")
+    lines += [f"The optimum gains significantly at {gains} of the {total} swept values; the best real-time "
+              f"strategy's fraction of it is at most {max(captured):+.1f} % (the median over the values "
+              f"{np.median(captured):+.1f} %)." + (
+                  "  So the energy is there and the strategies miss most of it: the negative energy-corrected numbers "
+                  "of the sections above are the strategies', not the wind's." if gains > total / 2 and
+                  np.median(captured) < 50 else ""), ""]
+    lines += body
     lines += ["### The mesh, checked by replay", "",
               "The optimum of seed 0 at the first heading, at the first and last value of each sweep, solved again "
               "and its controls flown open loop by the flights' RK4 at 50 Hz (`optimal.replay`): energy-corrected "
