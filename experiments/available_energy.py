@@ -47,11 +47,14 @@ RUNS = (
         **SHORT, "sweep.strategies": ["reference", "exact", "exact_3d", "horizon_3d", "clairvoyant_3d"],
         "sweep.headings_deg": EVERY_90, "sweep.axes": {"wind.gust.length_ft": [1000.0, 3000.0, 10000.0]},
         "guidance.altitude_band_ft": [-100.0, 100.0], "optimal.altitude_band_ft": [-100.0, 100.0]}),
-    # The layer's ground is 100 ft below the start: the bands keep the flights above it.
+    # The minimum-sink glide loses 364 ft in 120 s: a band floored 400 ft below the start
+    # (300 ft into the linear layer's continuation below its ground, as in the 3-D section)
+    # keeps that flight, the reference's and the optimum's first guess, feasible.  (Floored
+    # at the ground, -90 ft, the optimum was infeasible from every glide guess below 0.2 1/s.)
     ("glider", "glider.toml", {
         **SHORT, "bound.seeds": 1, "sweep.strategies": ["reference", "exact_3d", "horizon_3d", "clairvoyant_3d"],
         "sweep.headings_deg": EVERY_90, "sweep.axes": {"wind.boundary_layer.shear_per_s": [0.0, 0.04, 0.0636, 0.1, 0.2]},
-        "guidance.altitude_band_ft": [-90.0, 500.0], "optimal.altitude_band_ft": [-90.0, 500.0],
+        "guidance.altitude_band_ft": [-400.0, 500.0], "optimal.altitude_band_ft": [-400.0, 500.0],
         "bound.node_spacing_s": 0.75}),
     # Waves down to 80 ft pass in about a second: a finer mesh, a shorter flight, two starts.
     ("turbulence", "turbulence.toml", {

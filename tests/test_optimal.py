@@ -319,3 +319,17 @@ def test_an_occupied_out_directory_is_refused_before_the_solve(tmp_path, capsys,
     rc = cli.main(["optimize", str(ZHAO), "--out", str(tmp_path)])
     assert rc == 2 and "not an empty directory" in capsys.readouterr().err
     assert (tmp_path / "mine.txt").read_text() == "keep"
+
+
+def test_a_bound_without_casadi_is_refused_before_any_flight(tmp_path, capsys, monkeypatch):
+    from uavwind.errors import SetupError
+    from uavwind.optimal import ipopt
+
+    def missing():
+        raise SetupError("optimal control needs casadi (it carries IPOPT): pip install 'uavwind[optimal]'")
+
+    monkeypatch.setattr(ipopt, "_casadi", missing)
+    out = tmp_path / "r"
+    rc = cli.main(["sweep", str(CONFIGS / "quick.toml"), "--set", "bound.seeds=1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "needs casadi" in err and len(err.strip().splitlines()) == 1 and not out.exists()

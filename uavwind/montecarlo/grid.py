@@ -31,6 +31,7 @@ from uavwind.config.files import Overrides
 from uavwind.config.schema import HEADING_KEY, axis_values, key_spec
 from uavwind.config.validation import Config
 from uavwind.errors import ConfigError
+from uavwind.optimal.ipopt import require_solver
 from uavwind.results.variables import BOUND_VARIABLES, strategy_variables, key_metadata
 from uavwind.simulation.problem import Problem, normalize
 
@@ -228,6 +229,7 @@ def _bound_subset(cfg: Config, axes) -> BoundSubset | None:
     b = cfg["bound"]
     if b["seeds"] == 0:
         return None
+    require_solver()  # before any flight: the optimum needs IPOPT (casadi), an optional extra
     if b["seeds"] > cfg["sweep"]["seeds"]:
         raise ConfigError(f"{cfg.where('bound', 'seeds')}: [bound] seeds = {b['seeds']}: at most [sweep] seeds = "
                           f"{cfg['sweep']['seeds']} (the bound is computed on the first N of the sweep's seeds)")

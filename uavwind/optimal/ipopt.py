@@ -48,6 +48,11 @@ def _casadi():
     return casadi
 
 
+def require_solver() -> None:
+    """Raise ``SetupError`` (with the install command) unless casadi, which carries IPOPT, imports."""
+    _casadi()
+
+
 def _sparsity(ca, pattern):
     return ca.Sparsity.triplet(pattern.shape[0], pattern.shape[1], pattern.rows.tolist(), pattern.cols.tolist())
 
