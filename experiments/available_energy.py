@@ -66,6 +66,18 @@ RUNS = (
 TITLES = {"sinusoid": "The paper's sinusoidal family", "vertical_gust": "Sinusoidal vertical gust",
           "glider": "Shear layer: Zhao's glider", "turbulence": "Turbulence (von Karman, MIL-spec)"}
 BOUNDS = ("clairvoyant", "clairvoyant_3d")  # planners flown in the true field: not real-time
+NOTES = {
+    "glider": "The altitude band is floored 400 ft below the start, 300 ft into the linear layer's continuation below "
+              "its ground (the minimum-sink glide loses 364 ft in 120 s); a first run floored at the ground (-90 ft) "
+              "left the optimum infeasible from every glide guess at 0 to 0.1 1/s (the glide leaves the band; "
+              "0.2 1/s: +4.17 ft/s).  V_max is glider.toml's 200 ft/s, under which Zhao's least shear of an "
+              "energy-neutral loop is 0.065465 1/s (README, Optimal control); an energy-neutral flight has benefit "
+              "100 %.",
+    "vertical_gust": "The wavelengths of 100 and 300 ft of the 3-D section (1 to 4 s of flight) are left out: the "
+                     "mesh (nodes 1.5 s apart) does not resolve them.",
+    "turbulence": "The mesh (nodes 0.5 s apart, points 0.25 s) resolves waves of about 75 ft and longer at this "
+                  "airspeed, about the field's shortest (80 ft); the replay check below says how well.",
+}
 
 
 def ci(mean, low, high) -> str:
@@ -99,6 +111,7 @@ def section_lines(name: str, ds) -> list[str]:
              f"{', '.join(f'{x:g}' for x in b['starts_deg'])} deg), terminal {cfg['optimal']['terminal']!r}, altitude "
              f"band {cfg['optimal']['altitude_band_ft']} ft; wall time {ds.attrs['wall_time_s']:.0f} s on "
              f"{ds.attrs.get('devices', '?')} CPU devices (shared); code hash {code_hash_of(ds)[:12]}.", "",
+             *([NOTES[name], ""] if name in NOTES else []),
              "Energy-corrected benefit against the reference in the same wind, mean over seeds [95 % interval]; "
              "fraction: of the optimum's benefit, per seed, then averaged:", "",
              f"| {axis} | optimum | best real-time | its fraction | " + (f"{clair} | its fraction |" if clair else ""),
