@@ -75,8 +75,8 @@ NOTES = {
               "100 %.",
     "vertical_gust": "The wavelengths of 100 and 300 ft of the 3-D section (1 to 4 s of flight) are left out: the "
                      "mesh (nodes 1.5 s apart) does not resolve them.",
-    "turbulence": "The mesh (nodes 0.5 s apart, points 0.25 s) resolves waves of about 75 ft and longer at this "
-                  "airspeed, about the field's shortest (80 ft); the replay check below says how well.",
+    "turbulence": "The mesh's points are 0.25 s apart (nodes 0.5 s, and their midpoints), about 19 ft of flight: four "
+                  "to the field's shortest wave (80 ft); the replay check below says how well that resolves it.",
 }
 
 
