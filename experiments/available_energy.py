@@ -132,7 +132,8 @@ def section_lines(name: str, ds) -> list[str]:
                                                                          c.captured_ci_high_pct)]
         lines.append("| " + " | ".join(cells) + " |")
         label = f"{value:g}" if isinstance(value, float) else str(value)
-        summary["optimum"].append((opt.ci_low_pct > 0, label))
+        # Significant: its interval above zero (one seed, a deterministic field: its mean above zero).
+        summary["optimum"].append(((opt.ci_low_pct if opt.n_seeds > 1 else opt.benefit_pct) > 0, label))
         summary["real"].append((best.captured_pct, best.strategy, label))
         if clair:
             summary["clair"].append((rows[rows.strategy == clair].iloc[0].captured_pct, clair, label))
@@ -140,8 +141,8 @@ def section_lines(name: str, ds) -> list[str]:
             if np.isfinite(r.captured_pct) and r.captured_pct > 100:
                 beaten.append(f"{r.strategy} at {value:g} ({r.captured_pct:.1f} %)")
     significant = [label for ok, label in summary["optimum"] if ok]
-    lines += ["", f"* The optimum gains significantly (interval above zero) at {len(significant)} of {ds.sizes[axis]} "
-              f"values ({', '.join(significant) or 'none'})."]
+    lines += ["", f"* The optimum gains {'significantly (interval above zero)' if ds.sizes['seed'] > 1 else '(one seed)'} "
+              f"at {len(significant)} of {ds.sizes[axis]} values ({', '.join(significant) or 'none'})."]
     for key, what in (("real", "the best real-time strategy"), ("clair", "the clairvoyant planner")):
         finite = [x for x in summary[key] if np.isfinite(x[0])]
         if finite:
@@ -159,6 +160,12 @@ def section_lines(name: str, ds) -> list[str]:
         lines.append("* Energy-height rate [ft/s], optimum / reference (mean over headings): " + ", ".join(
             f"{v:g}: {float(rate.sel({axis: v})):+.2f} / {float(ref.sel({axis: v})):+.2f}" for v in ds[axis].values)
             + " (an energy-neutral flight: 0; benefit 100 %).")
+        top = float(np.max(cfg["optimal"]["altitude_band_ft"]))
+        at_top = float(ds["optimum_energy_rate_fts"].max()) * cfg["simulation"]["duration_s"]
+        lines.append(f"* The largest gain, {float(ds['optimum_energy_rate_fts'].max()):+.2f} ft/s, is {at_top:.0f} ft of "
+                     f"energy height over the flight, against the band's top {top:g} ft above the start (a flight "
+                     "ending at its initial airspeed keeps its gain as height): where it is reached, the band, not the "
+                     "wind, bounds the optimum.")
     return lines + [""], summary
 
 

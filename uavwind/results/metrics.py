@@ -165,11 +165,17 @@ def optimum_benefit(ds: xr.Dataset, measure: str = "energy_corrected_power", ref
                                            f"{measure}, against {REFERENCES[reference]}", "1")
 
 
+# Below this benefit the optimum offers nothing to capture (a fraction of it is noise: in
+# still air the glider's optimum is its minimum-sink glide, B* ~ 1e-8).
+CAPTURABLE = 1e-3
+
+
 def fraction_captured(ds: xr.Dataset, measure: str = "energy_corrected_power", reference: str = "in_wind") -> xr.DataArray:
     """Per-seed fraction of the optimum's benefit each strategy reaches, B_i / B*, both
     averaged over the headings where the optimum, the strategy and the reference all have a
-    value (NaN where the optimum was not computed).  Above 1 where a strategy beat the
-    optimum found (IPOPT's optima are local, the mesh finite): it is then no bound there."""
+    value (NaN where the optimum was not computed, or offers less than ``CAPTURABLE``).
+    Above 1 where a strategy beat the optimum found (IPOPT's optima are local, the mesh
+    finite): it is then no bound there."""
     valid = _bound_headings(ds, measure) & np.isfinite(ds[measure])
     avg = ds[measure].where(valid).mean("heading")
     optimum = ds[OPTIMUM[measure]].where(valid).mean("heading")
@@ -177,7 +183,7 @@ def fraction_captured(ds: xr.Dataset, measure: str = "energy_corrected_power", r
         p0 = ds[measure].sel(strategy="reference").where(valid).mean("heading")
     else:
         p0 = xr.full_like(avg, float(ds.attrs["trim_power"]))
-    fraction = (p0 - avg) / (p0 - optimum)
+    fraction = ((p0 - avg) / (p0 - optimum)).where((p0 - optimum) / p0 > CAPTURABLE)
     if measure == "mean_power" and unpowered(ds):
         fraction = xr.full_like(fraction, np.nan)
     return _described(fraction, f"fraction of the optimum's benefit captured, of {measure} against "
