@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import subprocess
 import sys
@@ -353,3 +354,16 @@ def test_a_maximum_airspeed_below_the_minimum_power_speed_exits_2(capsys):
     v_ref_fts = closed_form_v_ref(rho_bar) * 30.0
     rc, out, err = _run_cli(capsys, CONFIGS / "nowind.toml", "--set", "aircraft.v_max_fts=30")
     assert rc == 2 and out == "" and "v_max_fts" in err and f"V_ref = {v_ref_fts:.1f} ft/s" in err
+
+
+def test_the_gust_soaring_aircraft_has_the_rates_its_comment_derives():
+    """configs/gust_soaring.toml: bank rate PX4's FW_R_RMAX (70 deg/s); C_L rate PX4's
+    FW_P_RMAX (60 deg/s) times the lifting-line slope 2 pi / (1 + 2 / AR) of a 10 ft span on
+    the config's own wing area, to 2 % (the file rounds it); everything else scaneagle.toml's."""
+    fast, paper = config.load(CONFIGS / "gust_soaring.toml"), config.load(CONFIGS / "scaneagle.toml")
+    a = fast["aircraft"]
+    aspect = 10.0 ** 2 / a["wing_area_ft2"]
+    assert a["bank_rate_deg_per_s"] == 70.0
+    assert a["cl_rate_per_s"] == pytest.approx(2 * math.pi / (1 + 2 / aspect) * math.radians(60.0), rel=0.02)
+    changed = {(s, k) for s in paper.to_dict() for k in paper[s] if fast[s][k] != paper[s][k]}
+    assert changed == {("aircraft", "cl_rate_per_s"), ("aircraft", "bank_rate_deg_per_s")}
