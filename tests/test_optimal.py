@@ -128,6 +128,9 @@ def test_the_energy_a_window_offers_is_no_worse_than_trim_and_its_replay_agrees(
     mean = lambda y: np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)) / t[-1]
     flown = mean(power) - mean(v * np.sin(gamma)) - 0.5 * (v[-1] ** 2 - v[0] ** 2) / t[-1]  # flight.py's measure
     assert flown == pytest.approx(r.energy_corrected_power, rel=5e-3)
+    # The replay's controls are the optimum's at its first and last points (the end of the
+    # window is its last point, not the first again).
+    np.testing.assert_allclose(rep.controls[[0, -1]], c[[0, -1]], rtol=1e-12, atol=1e-12)
 
 
 STILL = {"optimal.problem": "window_energy", "wind.model": "none", "optimal.nodes": 31,
@@ -208,6 +211,7 @@ def test_a_sweep_carries_the_optimum_at_its_subset_and_the_fraction_captured(tmp
     ({"bound.seeds": 3}, "at most [sweep] seeds = 2"),
     ({"bound.headings_deg": [90.0]}, "not among the sweep's values"),
     ({"bound.values": {"wind.sinusoidal.frequency_rad_per_ft": [0.001]}}, "not a [sweep] axis"),
+    ({"sweep.axes": {"bound.node_spacing_s": [1.0, 2.0]}}, "an axis of the optimum's own settings"),
 ])
 def test_a_bound_off_the_grid_is_one_message_with_exit_2(overrides, needle, tmp_path, capsys):
     sets = sum((["--set", f"{k}={json.dumps(v) if not isinstance(v, dict) else _toml_table(v)}"]

@@ -235,6 +235,11 @@ def _bound_subset(cfg: Config, axes) -> BoundSubset | None:
                           f"{cfg['sweep']['seeds']} (the bound is computed on the first N of the sweep's seeds)")
     chosen = {HEADING_KEY: b["headings_deg"], **b["values"]}
     keys = [a.key for a in axes]
+    for key in keys:  # the optimum reads these from the config, not from a flight's parameters
+        if key.split(".")[0] in ("optimal", "bound"):
+            raise ConfigError(f"{cfg.where('sweep', 'axes')}: [sweep] axes {key}: an axis of the optimum's own settings "
+                              "is not allowed with [bound] (it would solve every value with the base setting); run one "
+                              "sweep per value instead")
     for key in b["values"]:
         if key not in keys[:-1]:
             raise ConfigError(f"{cfg.where('bound', 'values')}: [bound] values {key!r}: not a [sweep] axis (the axes: "

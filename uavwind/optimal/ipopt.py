@@ -9,6 +9,7 @@ casadi or by finite differences.  ``pip install 'uavwind[optimal]'`` installs it
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import NamedTuple
 
@@ -113,16 +114,17 @@ def solve(nlp: SparseNLP, z0, lbz, ubz, lbg, ubg, parameters=(), *, tolerance: f
     """Solve ``nlp`` at ``parameters`` (its p) from ``z0`` with bounds ``lbz <= z <= ubz``,
     ``lbg <= g(z) <= ubg``.  The casadi solver of an NLP and options is built once (0.3 s)
     and reused: the parameters are read by its callbacks at each call."""
-    solver, current = _solver(nlp, float(tolerance), int(max_iterations), bool(verbose))
-    current[:] = [parameters]
-    to_np = lambda v: np.asarray(v, dtype=float)
-    start = time.perf_counter()
-    try:
-        out = solver(x0=to_np(z0), lbx=to_np(lbz), ubx=to_np(ubz), lbg=to_np(lbg), ubg=to_np(ubg))
-    finally:
-        current[:] = []
-    wall = time.perf_counter() - start
-    stats = solver.stats()
+    with _LOCK:  # one solver per NLP, its parameters in one list: one solve at a time
+        solver, current = _solver(nlp, float(tolerance), int(max_iterations), bool(verbose))
+        current[:] = [parameters]
+        to_np = lambda v: np.asarray(v, dtype=float)
+        start = time.perf_counter()
+        try:
+            out = solver(x0=to_np(z0), lbx=to_np(lbz), ubx=to_np(ubz), lbg=to_np(lbg), ubg=to_np(ubg))
+        finally:
+            current[:] = []
+        wall = time.perf_counter() - start
+        stats = solver.stats()
     status = str(stats.get("return_status", "unknown"))
     return Solution(to_np(out["x"]).ravel(), float(out["f"]), status,
                     bool(stats.get("success", False)) and status in ("Solve_Succeeded", "Solved_To_Acceptable_Level"),
@@ -130,6 +132,7 @@ def solve(nlp: SparseNLP, z0, lbz, ubz, lbg, ubg, parameters=(), *, tolerance: f
 
 
 _SOLVERS: dict = {}
+_LOCK = threading.RLock()
 
 
 def _solver(nlp: SparseNLP, tolerance: float, max_iterations: int, verbose: bool):

@@ -199,7 +199,7 @@ def window_energy(problem, seed: int = 0, state=None, time: float = 0.0, window:
     ubz = np.concatenate([ubz, [window]])
     intervals = tr.nodes - 1
     lbg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, settings.load_factor_min), np.zeros(rows)])
-    ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, cfg["aircraft"]["load_factor_max"]),
+    ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, float(problem.model.envelope.load_factor_max)),
                           np.zeros(rows)])
     if guess is None:
         t = tr.times(window)
@@ -287,7 +287,7 @@ def _loop(problem, shear: bool, closed, turn, extra_bounds, extra_guess) -> Tran
     dv = np.inf if closed and not shear else 0.0
     lbg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, settings.load_factor_min),
                           [-dv, 0.0, turn]])
-    ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, cfg["aircraft"]["load_factor_max"]),
+    ubg = np.concatenate([np.zeros(nlp.sizes[0] * intervals), np.full(tr.points, float(problem.model.envelope.load_factor_max)),
                           [dv, 0.0, turn]])
     states, controls = (_loop_guess if closed else _glide_guess)(tr, sc, a, turn)
     z0 = np.clip(tr.pack(states, controls, [sc.time(settings.guess_loop_time_s), *extra_guess]), lbz, ubz)

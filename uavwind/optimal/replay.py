@@ -50,7 +50,8 @@ def replay(transcribed, z, dt: float, cycles: int = 1) -> Replay:
     intervals = tr.nodes - 1
 
     def control(t):
-        phase = jnp.mod(t, period)
+        # The end of a cycle is its last point, not the next cycle's first (t = period, 2 period, ...).
+        phase = jnp.where((t > 0) & (jnp.mod(t, period) == 0), period, jnp.mod(t, period))
         if tr.stride == 1:
             return jax.vmap(lambda column: jnp.interp(phase, knots, column), in_axes=1)(controls)
         # Lagrange's quadratic on the interval's node, midpoint and node (at 0, 1/2, 1).

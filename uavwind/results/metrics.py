@@ -183,7 +183,7 @@ def fraction_captured(ds: xr.Dataset, measure: str = "energy_corrected_power", r
         p0 = ds[measure].sel(strategy="reference").where(valid).mean("heading")
     else:
         p0 = xr.full_like(avg, float(ds.attrs["trim_power"]))
-    fraction = ((p0 - avg) / (p0 - optimum)).where((p0 - optimum) / p0 > CAPTURABLE)
+    fraction = ((p0 - avg) / (p0 - optimum)).where((p0 - optimum) / np.abs(p0) > CAPTURABLE)
     if measure == "mean_power" and unpowered(ds):
         fraction = xr.full_like(fraction, np.nan)
     return _described(fraction, f"fraction of the optimum's benefit captured, of {measure} against "
@@ -252,11 +252,12 @@ def _optimum_rows(ds, measure, reference, order):
     grid = [d for d in order if d != "strategy"]
     st = seed_statistics(optimum_benefit(ds, measure, reference))
     failed = (ds["optimum_converged"] == 0).sum(("heading", "seed"))
-    rows = st.transpose(*grid).to_dataframe(dim_order=grid).reset_index()
+    rows = (st.transpose(*grid).to_dataframe(dim_order=grid).reset_index() if grid
+            else pd.DataFrame({k: [st[k].item()] for k in st.data_vars}))  # no axis: one row
     for name in ("mean", "ci_low", "ci_high"):
         rows[name] = (100 * rows[name]).round(PERCENT_DIGITS) + 0.0
     rows = rows[grid + ["mean", "ci_low", "ci_high", "n_seeds"]].rename(columns=SUMMARY_COLUMNS)
-    rows["excluded"] = failed.transpose(*grid).values.ravel()
+    rows["excluded"] = np.ravel(failed.transpose(*grid).values)
     rows["outside_envelope"] = 0
     rows.insert(0, "strategy", OPTIMUM_ROW)
     return rows

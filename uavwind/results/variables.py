@@ -109,9 +109,11 @@ BOUND_VARIABLES: dict[str, Variable] = {v.name: v for v in (
                          "NaN where not computed or a window did not converge"),
     Variable("optimum_mean_power", "1", "optimum's mean power / (m g V_n)", lambda b, p: b.mean_power, grid_only=True,
              description="(1/T) int P dt of the same optimal trajectory"),
-    Variable("optimum_energy_rate_fts", "ft/s", "optimum's mean energy-height rate d/dt(h + V^2/2g)",
+    Variable("optimum_energy_rate_fts", "ft/s", "optimum's mean air-relative energy-height rate",
              lambda b, p: p.scales.to_fts(b.mean_power - b.energy_corrected_power), grid_only=True,
-             description="mean power less energy-corrected power: the optimum's Delta(h + V^2/2g) / T"),
+             description="mean power less energy-corrected power, (Delta(V^2/2) + int V sin(gamma) dt) / T as an "
+                         "energy-height rate: Delta(h + V^2/2g) / T less the vertical wind's int W_h dt / T (equal to "
+                         "energy_rate_fts's measure only where the wind has no vertical component)"),
     Variable("optimum_duration_s", "s", "flight time the optimum's windows cover",
              lambda b, p: p.scales.to_seconds(b.duration), grid_only=True),
     Variable("optimum_converged", "1", "optimum solved: 1 every window converged, 0 one did not, -1 not computed",
