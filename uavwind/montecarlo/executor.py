@@ -175,6 +175,8 @@ def chunk_bounds(p: Plan, chunk: Chunk) -> dict[str, np.ndarray]:
     shape = p.chunk_shape(chunk)[1:]
     ranges = [range(*chunk.slices[d]) if d in chunk.slices else range(n) for d, n in zip(p.dims[1:], p.shape[1:])]
     found, at = [], []
+    # A Python loop over the subset's grid points: each is an IPOPT solve (not vmappable),
+    # its compiled NLP shared by all of them.
     for k, idx in enumerate(itertools.product(*ranges)):
         full = (0,) + idx
         if p.bound.contains(p.dims, full):

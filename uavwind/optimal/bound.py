@@ -34,9 +34,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind.model.closed_loop import Loop, Work, advance, vector_field
-from uavwind.model.dynamics import Controls, FlightState
+from uavwind.model.dynamics import Controls
 from uavwind.model.tracking import Command
-from uavwind.optimal.collocation import Transcription
+from uavwind.optimal.collocation import Transcription, flight_state, state_vector
 from uavwind.optimal.ipopt import solve
 from uavwind.optimal.problems import initial_state, window_energy
 from uavwind.wind.base import wind_key
@@ -145,7 +145,7 @@ def _closed_loop(wind_model, unpowered: bool, steps: int):
 
     def flight(aircraft, gains, wind, y0, t0, length, turn):
         loop = Loop(aircraft, gains, lambda r, t: wind_model.sample(wind, r, t), "3d", unpowered)
-        start = FlightState(y0[0:3], y0[3], y0[4], y0[5])
+        start = flight_state(y0)
         command = Command(y0[3], y0[4] + turn, y0[5])
         zero = jnp.zeros((), jnp.float64)
         work = Work(zero, zero, zero, zero, zero)
@@ -159,8 +159,7 @@ def _closed_loop(wind_model, unpowered: bool, steps: int):
             return (flight_, work_, applied), (flight_, applied)
 
         _, (flown, applied) = jax.lax.scan(step, (start, work, actuators), jnp.arange(steps, dtype=jnp.float64))
-        states = jnp.stack([flown.position[:, 0], flown.position[:, 1], flown.position[:, 2], flown.airspeed,
-                            flown.heading, flown.flight_path], axis=1)
+        states = state_vector(flown)
         controls = jnp.stack([applied.power, applied.lift_coefficient, applied.bank], axis=1)
         return jnp.concatenate([y0[None, :], states]), jnp.concatenate([controls, controls[-1:]])
 

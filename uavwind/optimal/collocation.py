@@ -26,9 +26,21 @@ from typing import Callable, NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from uavwind.model.dynamics import FlightState
 from uavwind.optimal.sparse import Block
 
 STATE = 6  # x, y, h, V, Psi, gamma
+
+
+def flight_state(s) -> FlightState:
+    """The ``FlightState`` of a state vector (..., 6) of the transcription's layout."""
+    return FlightState(s[..., 0:3], s[..., 3], s[..., 4], s[..., 5])
+
+
+def state_vector(state: FlightState):
+    """The state vector (..., 6) of a ``FlightState`` (its fields may carry leading axes)."""
+    return jnp.concatenate([jnp.asarray(state.position),
+                            jnp.stack([state.airspeed, state.heading, state.flight_path], axis=-1)], axis=-1)
 CONTROL = 3  # P, C_L, mu
 METHODS = ("trapezoidal", "hermite_simpson")
 

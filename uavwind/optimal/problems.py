@@ -36,8 +36,8 @@ import numpy as np
 
 from uavwind.errors import ConfigError
 from uavwind.model.aircraft import level_lift_coefficient, load_factor, reference_flight_path, v_ref
-from uavwind.model.dynamics import Controls, FlightState, derivatives, wind_rates
-from uavwind.optimal.collocation import STATE, Transcription
+from uavwind.model.dynamics import Controls, derivatives, wind_rates
+from uavwind.optimal.collocation import STATE, Transcription, flight_state, state_vector
 from uavwind.optimal.sparse import Block, SparseNLP
 from uavwind.trig import sincos
 from uavwind.wind.base import wind_key
@@ -90,7 +90,7 @@ def point_mass(wind_model, wind_of: Callable[[Any, Any], Any]):
     of ``p.aircraft`` in the wind ``wind_model.sample(wind_of(p.wind, globals), position, t)``."""
 
     def rhs(s, c, t, g, p):
-        state = FlightState(s[0:3], s[3], s[4], s[5])
+        state = flight_state(s)
         controls = Controls(c[0], c[1], c[2])
         wind = wind_model.sample(wind_of(p.wind, g), state.position, t + p.t0)
         d = derivatives(state, controls, wind, wind_rates(state, wind), p.aircraft)
@@ -161,8 +161,7 @@ def max_gain_loop(problem) -> Transcribed:
 
 def initial_state(problem) -> np.ndarray:
     """The flight's initial state (``problem.model.initial``) as a (6,) normalized vector."""
-    start = problem.model.initial
-    return np.r_[np.asarray(start.position, float), float(start.airspeed), float(start.heading), float(start.flight_path)]
+    return np.asarray(state_vector(problem.model.initial), float)
 
 
 def window_energy(problem, seed: int = 0, state=None, time: float = 0.0, window: float | None = None,

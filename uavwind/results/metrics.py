@@ -71,17 +71,21 @@ def benefit(ds: xr.Dataset, measure: str = "mean_power", reference: str = "in_wi
     avg = heading_average(ds, measure)
     if measure == "mean_power" and unpowered(ds):
         return _described(xr.full_like(avg, np.nan), f"benefit of mean_power: {UNPOWERED}", "1")
-    if reference == "in_wind":
-        # The reference's own average, over the headings paired with each strategy.
-        ref_power = ds[measure].sel(strategy="reference")
-        valid = np.isfinite(ds[measure]) & np.isfinite(ref_power)
-        p0 = ref_power.where(valid).mean("heading")
-    elif reference == "no_wind":
-        p0 = xr.full_like(avg, float(ds.attrs["trim_power"]))
-    else:
-        raise ValueError(f"reference must be one of {', '.join(REFERENCES)}, not {reference!r}")
+    # The reference's own average, over the headings paired with each strategy.
+    paired = np.isfinite(ds[measure]) & np.isfinite(ds[measure].sel(strategy="reference"))
+    p0 = _reference_power(ds, measure, reference, paired, avg)
     what = f"benefit (P0 - P) / P0, P the heading average of {measure}, against {REFERENCES[reference]}"
     return _described((p0 - avg) / p0, what, "1")
+
+
+def _reference_power(ds: xr.Dataset, measure: str, reference: str, valid: xr.DataArray, like: xr.DataArray):
+    """P0 of a benefit: the reference strategy's heading average of ``measure`` over the
+    headings ``valid`` pairs (``in_wind``), or the no-wind trim power shaped ``like``."""
+    if reference == "in_wind":
+        return ds[measure].sel(strategy="reference").where(valid).mean("heading")
+    if reference == "no_wind":
+        return xr.full_like(like, float(ds.attrs["trim_power"]))
+    raise ValueError(f"reference must be one of {', '.join(REFERENCES)}, not {reference!r}")
 
 
 def excluded(ds: xr.Dataset, measure: str = "mean_power") -> xr.DataArray:
@@ -155,12 +159,7 @@ def optimum_benefit(ds: xr.Dataset, measure: str = "energy_corrected_power", ref
     optimum = ds[OPTIMUM[measure]].where(valid).mean("heading")
     if measure == "mean_power" and unpowered(ds):
         return _described(xr.full_like(optimum, np.nan), f"benefit of the optimum's mean_power: {UNPOWERED}", "1")
-    if reference == "in_wind":
-        p0 = ds[measure].sel(strategy="reference", drop=True).where(valid).mean("heading")
-    elif reference == "no_wind":
-        p0 = xr.full_like(optimum, float(ds.attrs["trim_power"]))
-    else:
-        raise ValueError(f"reference must be one of {', '.join(REFERENCES)}, not {reference!r}")
+    p0 = _reference_power(ds, measure, reference, valid, optimum).drop_vars("strategy", errors="ignore")
     return _described((p0 - optimum) / p0, f"benefit (P0 - P*) / P0 of the optimum, P* the heading average of its "
                                            f"{measure}, against {REFERENCES[reference]}", "1")
 
@@ -179,10 +178,7 @@ def fraction_captured(ds: xr.Dataset, measure: str = "energy_corrected_power", r
     valid = _bound_headings(ds, measure) & np.isfinite(ds[measure])
     avg = ds[measure].where(valid).mean("heading")
     optimum = ds[OPTIMUM[measure]].where(valid).mean("heading")
-    if reference == "in_wind":
-        p0 = ds[measure].sel(strategy="reference").where(valid).mean("heading")
-    else:
-        p0 = xr.full_like(avg, float(ds.attrs["trim_power"]))
+    p0 = _reference_power(ds, measure, reference, valid, avg)
     fraction = ((p0 - avg) / (p0 - optimum)).where((p0 - optimum) / np.abs(p0) > CAPTURABLE)
     if measure == "mean_power" and unpowered(ds):
         fraction = xr.full_like(fraction, np.nan)
@@ -252,10 +248,10 @@ def _optimum_rows(ds, measure, reference, order):
     grid = [d for d in order if d != "strategy"]
     st = seed_statistics(optimum_benefit(ds, measure, reference))
     failed = (ds["optimum_converged"] == 0).sum(("heading", "seed"))
+    for name in ("mean", "ci_low", "ci_high"):
+        st[name] = _percent(st[name])
     rows = (st.transpose(*grid).to_dataframe(dim_order=grid).reset_index() if grid
             else pd.DataFrame({k: [st[k].item()] for k in st.data_vars}))  # no axis: one row
-    for name in ("mean", "ci_low", "ci_high"):
-        rows[name] = (100 * rows[name]).round(PERCENT_DIGITS) + 0.0
     rows = rows[grid + ["mean", "ci_low", "ci_high", "n_seeds"]].rename(columns=SUMMARY_COLUMNS)
     rows["excluded"] = np.ravel(failed.transpose(*grid).values)
     rows["outside_envelope"] = 0
