@@ -156,6 +156,12 @@ class Strategy:
         """Whether the strategy commands gamma (a 3-D strategy: not for ``flight = "level"``)."""
         return False
 
+    @property
+    def updates_per_interval(self) -> int:
+        """Updates per guidance interval ``[guidance] update_s`` (static): 1, at its start, for
+        the paper's strategies; a strategy acting at the gust's timescale divides it."""
+        return 1
+
     def configure(self, table: Mapping[str, Any], scales) -> "Strategy":
         """This strategy with its ``STATIC`` fields set from its validated table (lists
         become tuples, so the strategy stays hashable)."""

@@ -2,7 +2,8 @@
 
 Time is organised as ``updates`` guidance intervals of ``steps_per_update`` RK4 steps:
 an outer scan recomputes the command from the in-situ measurement at the start of each
-interval and holds it; an inner scan integrates the tracking loop.  No Python loop runs
+interval (or of each of its ``Strategy.updates_per_interval`` equal parts) and holds it; an
+inner scan integrates the tracking loop.  No Python loop runs
 over time, and everything composes under ``jit`` and ``vmap``.  One step is
 ``closed_loop.advance`` (dynamics, tracking and rate limits) plus the health counters.
 """
@@ -319,6 +320,8 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
     """
     dt = schedule.dt
     model, state, sensor_key = start(model, key, components, dt)
+    # A strategy may update several times per guidance interval (``Strategy.updates_per_interval``).
+    per = components.strategy.updates_per_interval
 
     def interval(carry, _):
         carry = guide(carry, model, components, dt, sensor_key)
@@ -327,9 +330,9 @@ def run(model: Model, key, components: Components, schedule: Schedule, record: b
             c, rec = step(c, model, components, dt)
             return c, (rec if record else None)
 
-        return jax.lax.scan(inner, carry, None, length=schedule.steps_per_update)
+        return jax.lax.scan(inner, carry, None, length=schedule.steps_per_update // per)
 
-    final, records = jax.lax.scan(interval, state, None, length=schedule.updates)
+    final, records = jax.lax.scan(interval, state, None, length=schedule.updates * per)
     duration = schedule.duration
     ok = final.health.nonfinite_steps == 0
     mean_power = jnp.where(ok, final.work.power / duration, jnp.nan)
