@@ -11,7 +11,7 @@ entry point calls it.
 
 __version__ = "0.1.0"
 
-from uavwind.api import estimate, optimize, problem, simulate, sweep
+from uavwind.api import estimate, optimize, problem, simulate, sweep, tune
 from uavwind.config.validation import Config, load
 from uavwind.errors import ConfigError, SetupError
 from uavwind.results.dataset import SweepAccessor, sweep_config, sweep_versions
@@ -20,4 +20,4 @@ from uavwind.results.store import open_sweep
 from uavwind.runtime import RuntimeSettings, setup
 
 __all__ = ["Config", "ConfigError", "RuntimeSettings", "SetupError", "SimulationResult", "SweepAccessor", "estimate", "load",
-           "open_sweep", "optimize", "problem", "setup", "simulate", "sweep", "sweep_config", "sweep_versions", "__version__"]
+           "open_sweep", "optimize", "problem", "setup", "simulate", "sweep", "sweep_config", "sweep_versions", "tune", "__version__"]

@@ -122,6 +122,55 @@ def sweep(
     return runner.sweep(grid.plan(cfg), options, config, {**(overrides or {}), **sections})
 
 
+def tune(config, overrides: Mapping[str, Any] | None = None, *, out=None, gains=None, train_seeds: int = 4,
+         test_seeds: int = 8, test_seed: int | None = None, method: str = "nelder-mead", evaluations: int = 120,
+         step: float = 0.5, progress=None, **sections):
+    """Fit the gains of the config's ``[guidance] strategy`` on training seeds and score them
+    on held-out ones (``montecarlo.tuning``).
+
+    Args:
+        config, overrides, **sections: as for ``simulate``; ``config`` a TOML path when
+            ``out`` is given (the tuned config extends it).
+        out: a new TOML file: the config that flies the tuned gains on the held-out seeds
+            (``tuning.tuned_config``), with the scores in its header; written after the fit.
+        gains, train_seeds, test_seeds, test_seed, method, evaluations, step, progress: as
+            for ``tuning.tune``.
+
+    Returns:
+        ``tuning.TuneResult``.
+    """
+    import os
+    from pathlib import Path
+
+    import tomli_w
+
+    from uavwind.montecarlo import tuning
+
+    target = None
+    if out is not None:
+        if not isinstance(config, (str, os.PathLike)):
+            raise config_mod.ConfigError("out: the tuned config extends the tuning's config file, so config must be "
+                                         "a TOML path")
+        target = Path(out)
+        if target.suffix != ".toml" or target.exists() or not target.parent.is_dir():
+            why = ("must end in .toml" if target.suffix != ".toml" else "exists (choose another name or delete it)"
+                   if target.exists() else f"its directory {target.parent} does not exist")
+            raise config_mod.ConfigError(f"--out {out}: {why}")
+    cfg = config_mod.load(config, overrides, **sections)
+    runtime.setup()
+    result = tuning.tune(cfg, gains=gains, train_seeds=train_seeds, test_seeds=test_seeds, test_seed=test_seed,
+                         method=method, evaluations=evaluations, step=step, progress=progress)
+    if target is not None:
+        extends = os.path.relpath(Path(config).resolve(), target.parent.resolve())
+        tuned = tuning.tuned_config(result, extends, {**(overrides or {}), **{
+            f"{sec}.{k}": v for sec, table in sections.items() for k, v in table.items()}})
+        header = "".join(f"# {line}\n" for line in ["written by uavwind tune", *result.summary().splitlines()])
+        partial = target.with_name(f".{target.name}.partial")
+        partial.write_text(header + tomli_w.dumps(tuned))
+        partial.replace(target)
+    return result
+
+
 def optimize(config, overrides: Mapping[str, Any] | None = None, *, out=None, verbose: bool = False, **sections):
     """Solve the config's ``[optimal] problem`` by direct transcription and IPOPT.
 

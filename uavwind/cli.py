@@ -256,10 +256,27 @@ def _cmd_optimize(args) -> int:
     return 0
 
 
+def _cmd_tune(args) -> int:
+    gains = None if args.gains is None else [g.strip() for g in args.gains.split(",") if g.strip()]
+
+    def progress(evaluation, best):
+        if not args.quiet and (evaluation == 1 or evaluation % 10 == 0):
+            print(f"evaluation {evaluation}: best training objective {best:.6g}", file=sys.stderr, flush=True)
+
+    result = _interruptible(lambda: api.tune(
+        args.config, _overrides(args.set), out=args.out, gains=gains, train_seeds=args.train_seeds,
+        test_seeds=args.test_seeds, test_seed=args.test_seed, method=args.method, evaluations=args.evaluations,
+        step=args.step, progress=progress), lambda: "nothing was written" + (f" to {args.out}" if args.out else ""))
+    print(json.dumps(json_safe(result.to_dict()), indent=2) if args.json else result.summary())
+    if args.out and not args.json:
+        print(f"tuned config (the held-out seeds): {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="uavwind", description="Real-time wind-energy guidance strategies for UAVs, evaluated by Monte Carlo "
                 "simulation: fly one closed loop (simulate), sweep strategies over a grid (sweep), redraw a sweep's "
-                "figures (plot), solve an optimal-control problem (optimize), time the production path (bench), check "
+                "figures (plot), solve an optimal-control problem (optimize), fit a strategy's gains (tune), time the production path (bench), check "
                 "the analytic Hessian (check-hessian).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("simulate", help="fly one closed loop and report its mean power and health")
@@ -309,6 +326,22 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--json", action="store_true", help="print one JSON object")
     o.add_argument("--verbose", action="store_true", help="print IPOPT's iterations")
     o.set_defaults(func=_cmd_optimize)
+
+    t = sub.add_parser("tune", help="fit a strategy's gains on training seeds and score them on held-out seeds")
+    t.add_argument("config", help="TOML config file; its [guidance] strategy is tuned (e.g. gust_soaring)")
+    t.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a config key (repeatable)")
+    t.add_argument("--out", metavar="FILE.toml", help="a new config file flying the tuned gains on the held-out seeds")
+    t.add_argument("--gains", metavar="A,B", help="the options to fit (default: every *_gain option of the strategy)")
+    t.add_argument("--train-seeds", type=int, default=4, metavar="N", help="seed indices 0..N-1 of [wind] seed (default 4)")
+    t.add_argument("--test-seeds", type=int, default=8, metavar="M", help="held-out seed indices 0..M-1 (default 8)")
+    t.add_argument("--test-seed", type=int, metavar="S", help="held-out base seed (default [wind] seed + 1)")
+    t.add_argument("--method", choices=("nelder-mead", "gradient"), default="nelder-mead",
+                   help="nelder-mead (default, derivative-free) or gradient (L-BFGS-B, forward-mode autodiff)")
+    t.add_argument("--evaluations", type=int, default=120, metavar="K", help="most objective evaluations (default 120)")
+    t.add_argument("--step", type=float, default=0.5, help="Nelder-Mead's initial step per gain (default 0.5)")
+    t.add_argument("--json", action="store_true", help="print one JSON object")
+    t.add_argument("--quiet", action="store_true", help="no progress lines")
+    t.set_defaults(func=_cmd_tune)
 
     c = sub.add_parser("check-hessian", help="compare the closed-form T1/T2 with jax.grad/jax.hessian")
     c.add_argument("--samples", type=int, default=1000, help="random states and wind samples (default 1000)")
