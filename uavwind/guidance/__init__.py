@@ -14,6 +14,7 @@ from uavwind.guidance.base import (
 from uavwind.guidance import strategies  # noqa: F401,I001  (registers the strategies)
 from uavwind.guidance import horizon  # noqa: F401  (registers the planners)
 from uavwind.guidance import gust_soaring  # noqa: F401  (registers the gust-soaring feedback)
+from uavwind.guidance import dynamic_soaring  # noqa: F401  (registers the loop follower)
 from uavwind.guidance.problem import DECISIONS, OneStepProblem
 from uavwind.guidance.projected_power import LevelWind, projected_power
 from uavwind.guidance.second_order import SecondOrder, derivatives

@@ -52,6 +52,7 @@ from typing import ClassVar, NamedTuple
 
 import jax.numpy as jnp
 
+from uavwind.guidance import rate
 from uavwind.guidance.base import GuidanceEvents, Strategy, register
 from uavwind.model.aircraft import v_min
 from uavwind.model.dynamics import air_velocity, attitude, ground_velocity, wind_rate
@@ -60,8 +61,7 @@ from uavwind.settings import integer, number
 
 GAMMA_MAX = math.radians(80.0)  # |gamma_c| bound: the bank law divides by cos(gamma)
 
-UPDATE_HZ = number("gust_soaring: update rate [Hz]; 1 / update_hz a whole multiple of [simulation] dt_s dividing "
-                   "[guidance] update_s", 0, lo_open=True, example="10.0", default=10.0)
+UPDATE_HZ = rate.update_hz("gust_soaring", 10.0)
 GAINS = {
     "lift_gain": number("gust_soaring: Delta C_L per radian of gust angle w / V (w the vertical gust)",
                         example="0.0", default=0.0),
@@ -107,16 +107,6 @@ class GustSoaringState(NamedTuple):
     started: jnp.ndarray
 
 
-def _steps(table) -> tuple[float, float]:
-    """(RK4 steps per update, updates per guidance interval), unrounded."""
-    interval_s = 1.0 / table["update_hz"]
-    return interval_s / table["simulation.dt_s"], table["guidance.update_s"] / interval_s
-
-
-def _whole(x) -> bool:
-    return abs(x - round(x)) <= 1e-9 * max(1.0, abs(x)) and round(x) >= 1
-
-
 @dataclass(frozen=True)
 class GustSoaring(Strategy):
     """The gust-soaring feedback (module docstring).
@@ -128,7 +118,7 @@ class GustSoaring(Strategy):
     per_interval: int = 40
     STATIC: ClassVar = {"update_hz": ("per_interval", UPDATE_HZ)}
     OPTIONS: ClassVar = {**GAINS, "mean_s": MEAN_S}
-    reads: ClassVar = ("guidance.update_s", "simulation.dt_s", "wind.seed")
+    reads: ClassVar = (*rate.READS, "wind.seed")
 
     @property
     def keys(self):
@@ -145,7 +135,7 @@ class GustSoaring(Strategy):
 
     def configure(self, table, scales):
         del scales
-        return dataclasses.replace(self, per_interval=int(round(_steps(table)[1])))
+        return dataclasses.replace(self, per_interval=rate.updates_per_interval(table))
 
     def normalize(self, table, scales):
         weight = -math.expm1(-1.0 / (table["update_hz"] * table["mean_s"]))
@@ -153,15 +143,7 @@ class GustSoaring(Strategy):
                                   scales.time(table["airspeed_rate_gain"]), weight)
 
     def check(self, table):
-        steps, per = _steps(table)
-        out = []
-        if not (_whole(steps) and _whole(per)):
-            out.append(("update_hz", table["update_hz"],
-                        f"a rate whose period 1 / update_hz is a whole multiple of [simulation] dt_s = "
-                        f"{table['simulation.dt_s']:g} s and divides [guidance] update_s = {table['guidance.update_s']:g} s "
-                        f"(e.g. {1.0 / table['simulation.dt_s']:g} Hz, every step)"))
-        elif 1.0 / table["update_hz"] > 0.1 + 1e-12:
-            out.append(("update_hz", table["update_hz"], "at least 10 Hz: the law acts at the gust's timescale"))
+        out = rate.check(table)
         if table["fitted_seed"] >= 0 and table["fitted_seeds"] > 0 and table["fitted_seed"] == table["wind.seed"]:
             out.append(("fitted_seed", table["fitted_seed"],
                         f"a base seed other than [wind] seed = {table['wind.seed']}: these gains were fitted on its "

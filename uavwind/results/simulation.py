@@ -243,7 +243,7 @@ def flight_result(prob, summary, records=None) -> SimulationResult:
         "outside_envelope": bool(h.outside_envelope),
         "bound_fraction": {n: float(c) / steps for n, c in zip(CONTROL_NAMES, h.bound_steps)},
         "rate_fraction": {n: float(c) / steps for n, c in zip(CONTROL_NAMES, h.rate_steps)},
-        "guidance_updates": prob.schedule.updates,
+        "guidance_updates": prob.schedule.updates * prob.strategy.updates_per_interval,
         "guidance_events": {n: int(c) for n, c in zip(GUIDANCE_EVENT_NAMES, h.guidance)},
     }
     work = {k: float(v) for k, v in summary.work._asdict().items()}
