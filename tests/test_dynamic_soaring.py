@@ -78,6 +78,7 @@ def test_below_engage_it_glides_as_the_reference(loop):
 @pytest.mark.parametrize("override, needle", [
     ({"guidance.dynamic_soaring.loop": "no/such/loop"}, "written by `uavwind optimize"),
     ({"aircraft.cd0": 0.01}, "computed for another aircraft"),
+    ({"aircraft.load_factor_max": 4.0}, "load_factor_max above this config's"),  # a looser loop than the envelope
     ({"guidance.dynamic_soaring.update_hz": 3.0}, "update_hz"),
 ])
 def test_bad_loops_and_options_exit_2(loop, override, needle, capsys):

@@ -69,6 +69,7 @@ def test_the_tuned_config_refuses_its_training_seeds(tuned, capsys):
     (["--train-seeds", "0"], "train_seeds = 0"),
     (["--test-seeds", "1"], "test_seeds = 1"),
     (["--gains", "lift_gain,wing_span"], "unknown wing_span"),
+    (["--gains", "mean_s"], "not linear in it"),
     (["--test-seed", "0"], "test_seed = 0"),
     (["--set", "guidance.strategy=reference"], "no gains to tune"),
     (["--step", "0"], "step = 0"),

@@ -4,7 +4,8 @@ Bird & Langelaan close the loop on dynamic soaring: plan the loop, follow it wit
 re-plan with the estimated shear.  ``dynamic_soaring`` follows a loop that ``uavwind
 optimize`` computed for the same aircraft (``[guidance.dynamic_soaring] loop``: the
 ``--out`` directory of a ``min_shear_loop`` or ``max_gain_loop`` solve; Zhao's loop of
-``configs/zhao.toml`` with the flown aircraft's settings).  The loop's heading turns one full
+``configs/zhao.toml`` with the flown aircraft's settings, or inside a margin of its V_max
+and load factor: the follower overshoots the loop's bounds slightly).  The loop's heading turns one full
 circle monotonically, so the heading itself is the loop's phase: at every update the
 strategy looks up, at the measured heading, the loop's airspeed V_L, flight path gamma_L and
 their schedule's rates Psi_L', gamma_L', and commands
@@ -18,7 +19,8 @@ so the tracking law's first-order channels (Psi' = -K_Psi (Psi - Psi_c), gamma' 
 the glider dives for it, above it climbs.  Each cycle is re-planned on the measurement: the
 phase is the measured heading relative to the measured shear's direction (the wind's
 gradient with height, dW/dh), so a loop computed for a layer blowing east is flown into
-the layer as it blows; in a linear layer the loop's altitude does not matter (the dynamics
+the layer as it blows (the measured dW/dh low-passed with time constant ``shear_s``: in
+turbulence the gradient's fluctuations exceed a soaring shear); in a linear layer the loop's altitude does not matter (the dynamics
 see only the gradient), so no altitude is tracked.
 
 Below ``engage`` times the loop's shear (measured |dW/dh|) the strategy flies the reference
@@ -47,10 +49,13 @@ from uavwind.guidance.base import GuidanceEvents, Strategy, register
 from uavwind.settings import Key, number
 
 TABLE_POINTS = 720  # the loop's schedule, tabulated per half degree of its heading
-# What shapes a loop (the optimum has no rate limits): these must be the flown config's.
+# What shapes a loop (the optimum has no rate limits): these must be the flown config's ...
 LOOP_KEYS = ("aircraft.weight_lb", "aircraft.wing_area_ft2", "aircraft.cd0", "aircraft.k", "aircraft.cl_min",
-             "aircraft.cl_max", "aircraft.bank_max_deg", "aircraft.v_max_fts", "aircraft.load_factor_max",
-             "aircraft.power_min", "aircraft.power_max", "atmosphere.altitude_ft")
+             "aircraft.cl_max", "aircraft.bank_max_deg", "aircraft.power_min", "aircraft.power_max",
+             "atmosphere.altitude_ft")
+# ... and these upper bounds no looser than the flown envelope's: a loop solved inside a
+# margin (a lower V_max or load factor) is flown with room for the follower's overshoot.
+LOOP_BOUNDS = ("aircraft.v_max_fts", "aircraft.load_factor_max")
 UPDATE_HZ = rate.update_hz("dynamic_soaring", 50.0)
 
 
@@ -60,6 +65,8 @@ def _path(v):
 
 LOOP = Key(_path, "dynamic_soaring: the loop to fly, the --out directory of `uavwind optimize` for this aircraft "
            "(e.g. configs/zhao.toml's min_shear_loop)", example='"results/zhao_loop"', default="results/zhao_loop")
+SHEAR_S = number("dynamic_soaring: time constant of the low-pass filter on the measured shear dW/dh [s] (turbulence's "
+                 "gradients are larger than a soaring shear)", 0, lo_open=True, example="10.0", default=10.0)
 ENGAGE = number("dynamic_soaring: fly the loop where the measured shear |dW/dh| is at least this fraction of the "
                 "loop's, else the reference glide", 0, example="1.0", default=1.0)
 
@@ -76,6 +83,7 @@ class LoopSchedule(NamedTuple):
         direction: the direction of the loop's shear dW/dh [rad, clockwise from north].
         shear: the loop's |dW/dh| (per normalized time).
         engage: the ``engage`` fraction.
+        shear_weight: the shear filter's weight per update, 1 - exp(-1 / (update_hz shear_s)).
     """
 
     phase: jnp.ndarray
@@ -88,6 +96,14 @@ class LoopSchedule(NamedTuple):
     direction: jnp.ndarray
     shear: jnp.ndarray
     engage: jnp.ndarray
+    shear_weight: jnp.ndarray
+
+
+class ShearEstimate(NamedTuple):
+    """The filtered horizontal shear (dW_x/dh, dW_y/dh) and whether it has been started."""
+
+    shear: jnp.ndarray
+    started: jnp.ndarray
 
 
 def _read_loop(path: str) -> tuple[dict, dict]:
@@ -144,8 +160,8 @@ class DynamicSoaring(Strategy):
     loop: str = "results/zhao_loop"
     per_interval: int = 200
     STATIC: ClassVar = {"loop": ("loop", LOOP), "update_hz": ("per_interval", UPDATE_HZ)}
-    OPTIONS: ClassVar = {"engage": ENGAGE}
-    reads: ClassVar = (*rate.READS, *LOOP_KEYS)
+    OPTIONS: ClassVar = {"engage": ENGAGE, "shear_s": SHEAR_S}
+    reads: ClassVar = (*rate.READS, *LOOP_KEYS, *LOOP_BOUNDS)
 
     @property
     def commands_flight_path(self) -> bool:
@@ -165,10 +181,15 @@ class DynamicSoaring(Strategy):
     def normalize(self, table, scales):
         trajectory, meta = _read_loop(table["loop"])
         loop_cfg = meta["config"]
-        differ = [k for k in LOOP_KEYS if loop_cfg.get(k.split(".")[0], {}).get(k.split(".")[1]) != table[k]]
-        if differ:
+        of_loop = lambda k: loop_cfg.get(k.split(".")[0], {}).get(k.split(".")[1])
+        differ = [k for k in LOOP_KEYS if of_loop(k) != table[k]]
+        looser = [k for k in LOOP_BOUNDS if not (isinstance(of_loop(k), (int, float)) and of_loop(k) <= table[k])]
+        if differ or looser:
+            what = [f"{', '.join(differ)} differ" for _ in differ[:1]] + [f"{', '.join(looser)} above this config's"
+                                                                           for _ in looser[:1]]
             raise ConfigError(f"[guidance.dynamic_soaring] loop = {table['loop']!r}: computed for another aircraft "
-                              f"({', '.join(differ)} differ); solve it with this config's [aircraft] and [atmosphere]")
+                              f"({'; '.join(what)}); solve it with this config's [aircraft] and [atmosphere] (V_max and "
+                              "the load factor may be lower)")
         if loop_cfg["wind"]["model"] != "boundary_layer" or loop_cfg["wind.boundary_layer"]["profile"] != "linear":
             raise ConfigError(f"[guidance.dynamic_soaring] loop = {table['loop']!r}: not a loop of the linear shear "
                               "layer ([wind] model = \"boundary_layer\", profile = \"linear\")")
@@ -176,12 +197,19 @@ class DynamicSoaring(Strategy):
         shear = meta.get("shear_per_s") or layer["shear_per_s"]
         phase, v, gamma, psi_rate, gamma_rate, start = schedule(trajectory, scales)
         return LoopSchedule(phase, v, gamma, psi_rate, gamma_rate, start, np.sign(psi_rate[0]),
-                            math.radians(layer["direction_deg"]), scales.per_time(shear), table["engage"])
+                            math.radians(layer["direction_deg"]), scales.per_time(shear), table["engage"],
+                            -math.expm1(-1.0 / (table["update_hz"] * table["shear_s"])))
+
+    def init(self, context):
+        return ShearEstimate(jnp.zeros(2, context.reference.airspeed.dtype), jnp.asarray(False))
 
     def update(self, measurement, state, context):
         o, ref, gains = context.options, context.reference, context.loop.gains
         flight, gradient = measurement.state, measurement.wind.gradient
-        shear_x, shear_y = gradient[0, 2], gradient[1, 2]  # dW/dh
+        sample = gradient[:2, 2]  # dW/dh
+        sample = jnp.where(jnp.isfinite(sample), sample, state.shear)
+        estimate = jnp.where(state.started, state.shear + o.shear_weight * (sample - state.shear), sample)
+        shear_x, shear_y = estimate[0], estimate[1]
         shear = jnp.hypot(shear_x, shear_y)
         direction = jnp.arctan2(shear_x, shear_y)
         phase = jnp.mod(o.sign * (flight.heading - (direction - o.direction) - o.start_heading), 2 * jnp.pi)
@@ -195,7 +223,7 @@ class DynamicSoaring(Strategy):
         ok = jnp.all(jnp.isfinite(jnp.stack(list(command))))
         use = engaged & ok
         command = type(command)(*(jnp.where(use, c, r) for c, r in zip(command, ref)))
-        return command, state, GuidanceEvents.none()._replace(fallback=engaged & ~ok)
+        return command, ShearEstimate(estimate, jnp.asarray(True)), GuidanceEvents.none()._replace(fallback=engaged & ~ok)
 
 
 register("dynamic_soaring", DynamicSoaring())

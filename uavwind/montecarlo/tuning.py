@@ -145,10 +145,14 @@ def gain_keys(strategy, requested=None) -> list[str]:
 
 
 def _unit_leaves(strategy, table, scales, key) -> Any:
-    """The normalized options' change per unit of ``key`` (the options are linear in it)."""
-    zero = strategy.normalize({**table, key: 0.0}, scales)
-    one = strategy.normalize({**table, key: 1.0}, scales)
-    return jax.tree_util.tree_map(lambda a, b: np.asarray(b, float) - np.asarray(a, float), zero, one)
+    """The normalized options' change per unit of ``key``; refused unless they are linear in it."""
+    at = lambda v: [np.asarray(x, float) for x in jax.tree_util.tree_leaves(strategy.normalize({**table, key: v}, scales))]
+    one, two, three = at(1.0), at(2.0), at(3.0)
+    if not all(np.allclose(c - a, 2.0 * (b - a), rtol=1e-12, atol=1e-15) for a, b, c in zip(one, two, three)):
+        raise ConfigError(f"--gains {key}: the options of {strategy.name!r} are not linear in it, so it cannot be fitted "
+                          "here (a gain scales its term of the law; choose *_gain options)")
+    structure = jax.tree_util.tree_structure(strategy.normalize({**table, key: 1.0}, scales))
+    return jax.tree_util.tree_unflatten(structure, [b - a for a, b in zip(one, two)])
 
 
 def _flights(prob: Problem, name: str, headings, base_seed: int, seeds: int) -> Callable:
