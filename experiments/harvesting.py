@@ -20,10 +20,13 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+
 import uavwind
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from realistic_wind import parser, run  # noqa: E402
+from realistic_wind import code_hash_of, parser, run, write_section  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -62,14 +65,26 @@ SOARING_CASES = (
     ("soaring_fast_autopilot_light_dryden", {**GUST_RATES, **FAST_TRACKING, **SOARING, **LIGHT_DRYDEN}),
 )
 # (name, config, training overrides, scoring sweep's overrides)
+FIRST_FIT = json.loads('{"guidance.gust_soaring.lift_gain": 0.445502, "guidance.gust_soaring.lift_rate_gain": -4.05641, '
+                       '"guidance.gust_soaring.airspeed_gain": -0.458159, "guidance.gust_soaring.airspeed_rate_gain": 2.25345}')
 CASES = (
-    ("turbulence_gust_aircraft", "turbulence.toml", {**MODERATE, **GUST_RATES}, TURBULENCE),
-    ("turbulence_paper_rates", "turbulence.toml", MODERATE, TURBULENCE),
     ("sinusoid_gust_aircraft", "paper.toml", {**TRAIN_SINUSOID, **GUST_RATES}, SINUSOID),
     ("sinusoid_paper_rates", "paper.toml", TRAIN_SINUSOID, SINUSOID),
+    # The next design for the sinusoid's targets: fitted on all 25 frequencies (held-out seeds still).
+    ("sinusoid_all_frequencies_gust_aircraft", "paper.toml", {**TRAIN_SINUSOID, **GUST_RATES}, SINUSOID),
+    ("sinusoid_all_frequencies_paper_rates", "paper.toml", TRAIN_SINUSOID, SINUSOID),
     ("glider_gust_aircraft", "glider.toml", GUST_RATES, GLIDER),
     ("glider_paper_rates", "glider.toml", {}, GLIDER),
+    ("turbulence_gust_aircraft", "turbulence.toml", {**MODERATE, **GUST_RATES}, TURBULENCE),
+    ("turbulence_paper_rates", "turbulence.toml", MODERATE, TURBULENCE),
+    # The next design for the +5 % target: every RK4 step (50 Hz), started from the 10 Hz fit.
+    ("turbulence_gust_aircraft_50hz", "turbulence.toml",
+     {**MODERATE, **GUST_RATES, "guidance.gust_soaring.update_hz": 50.0, **FIRST_FIT}, TURBULENCE),
 )
+# Nelder-Mead's budget: 120 evaluations for the first fit (moderate turbulence, gust-soaring
+# aircraft), whose best changed by 0.011 % after its 60th; 60 for the others.
+EVALUATIONS = {"turbulence_gust_aircraft": 120}
+OVER_AXES = ("sinusoid_all_frequencies_gust_aircraft", "sinusoid_all_frequencies_paper_rates")
 
 
 def tune_case(name, config, overrides, out: Path, resume: bool) -> dict:
@@ -80,10 +95,128 @@ def tune_case(name, config, overrides, out: Path, resume: bool) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     tuned.unlink(missing_ok=True)
     progress = lambda k, best: print(f"{name}: evaluation {k}, best {best:.6g}", flush=True) if k % 10 == 0 else None
-    result = uavwind.tune(str(REPO / "configs" / config), {**overrides, **TRAIN}, out=tuned, progress=progress)
+    result = uavwind.tune(str(REPO / "configs" / config), {**overrides, **TRAIN}, out=tuned, progress=progress,
+                          evaluations=EVALUATIONS.get(name, 60), over_axes=name in OVER_AXES)
     data = result.to_dict()
     record.write_text(json.dumps(data, indent=2))
     return data
+
+
+def _rows(sweep_dir: Path) -> pd.DataFrame:
+    """summary.csv's energy-corrected rows against the reference in the same wind."""
+    df = pd.read_csv(sweep_dir / "summary.csv")
+    return df[(df["measure"] == "energy_corrected_power") & (df["reference"] == "in_wind")]
+
+
+def _ci(row) -> str:
+    return f"{row['benefit_pct']:+.2f} % [{row['ci_low_pct']:+.2f}, {row['ci_high_pct']:+.2f}]"
+
+
+def _grid(ds) -> str:
+    cfg = ds.uavwind.config
+    return (f"{ds.sizes['seed']} seeds x {ds.sizes['heading']} headings, {cfg['simulation']['duration_s']:g} s flights; "
+            f"wall time {ds.attrs['wall_time_s']:.0f} s; code hash {code_hash_of(ds)[:12]}")
+
+
+def _fit_line(fit: dict) -> str:
+    gains = ", ".join(f"{k} {v:+.3g}" for k, v in fit["gains"].items())
+    tr, te = fit["train"], fit["test"]
+    return (f"fit: {gains} ({fit['method']}, {fit['evaluations']} evaluations, {fit['seconds']:.0f} s); training "
+            f"{tr['mean']:+.2f} % [{tr['ci_low']:+.2f}, {tr['ci_high']:+.2f}] on {tr['seeds']} seeds of base seed "
+            f"{tr['base_seed']}, held out {te['mean']:+.2f} % [{te['ci_low']:+.2f}, {te['ci_high']:+.2f}] on {te['seeds']} "
+            f"seeds of base seed {te['base_seed']} ({tr['headings']} headings, 120 s flights)")
+
+
+def turbulence_lines(out: Path) -> list[str]:
+    lines = ["### Gust soaring in MIL moderate turbulence", "",
+             "`gust_soaring` fitted on 4 training seeds (120 s flights), then scored in the REPORT's turbulence "
+             "setting (`configs/turbulence.toml` at moderate, sigma 8 ft/s, 1200 s flights) on 8 held-out seeds "
+             "beside the paper's strategies; energy-corrected benefit, mean over seeds with 95 % intervals.", ""]
+    for name, label in (("turbulence_gust_aircraft", "gust-soaring aircraft (5.5 C_L/s, 70 deg/s)"),
+                        ("turbulence_paper_rates", "paper's rates (0.3 C_L/s, 10 deg/s)")):
+        if not (out / name / "sweep" / "summary.csv").exists():
+            lines += [f"* {label}: not run yet.", ""]
+            continue
+        fit = json.loads((out / name / "tune.json").read_text())
+        ds = uavwind.open_sweep(out / name / "sweep")
+        rows = _rows(out / name / "sweep").set_index("strategy")
+        cells = "; ".join(f"`{k}` {_ci(rows.loc[k])}" for k in rows.index if k != "reference")
+        lines += [f"* **{label}**: {cells} ({_grid(ds)}).  {_fit_line(fit)}.", ""]
+    return lines
+
+
+def sinusoid_lines(out: Path) -> list[str]:
+    lines = ["### Gust soaring in the paper's sinusoidal family", "",
+             "Fitted at 1e-2 rad/ft (4 training seeds x 12 headings, 120 s), scored at the paper's 25 frequencies on "
+             "8 held-out seeds x 24 headings, 1200 s flights.  The family's wind is horizontal, so only the airspeed "
+             "channel acts.", ""]
+    for name, label in (("sinusoid_gust_aircraft", "gust-soaring aircraft, fitted at 1e-2 rad/ft"),
+                        ("sinusoid_paper_rates", "paper's rates, fitted at 1e-2 rad/ft"),
+                        ("sinusoid_all_frequencies_gust_aircraft", "gust-soaring aircraft, fitted on all 25 frequencies"),
+                        ("sinusoid_all_frequencies_paper_rates", "paper's rates, fitted on all 25 frequencies")):
+        if not (out / name / "sweep" / "summary.csv").exists():
+            lines += [f"* {label}: not run yet.", ""]
+            continue
+        fit = json.loads((out / name / "tune.json").read_text())
+        ds = uavwind.open_sweep(out / name / "sweep")
+        rows = _rows(out / name / "sweep")
+        for strategy in ("gust_soaring", "exact"):
+            r = rows[rows["strategy"] == strategy].sort_values("frequency_rad_per_ft")
+            below = int((r["ci_high_pct"] < 0).sum())
+            above = int((r["ci_low_pct"] > 0).sum())
+            best = r.loc[r["benefit_pct"].idxmax()]
+            lines.append(f"* **{label}**, `{strategy}`: significantly below zero at {below} of {len(r)} frequencies, above "
+                         f"at {above}; best {_ci(best)} at {best['frequency_rad_per_ft']:g} rad/ft; worst "
+                         f"{r['benefit_pct'].min():+.2f} %.")
+        lines += [f"  ({_grid(ds)}).  {_fit_line(fit)}.", ""]
+    return lines
+
+
+def _energy_rates(ds, strategy: str) -> tuple:
+    """(shears, heading-and-seed mean energy-height rate [ft/s], its lowest heading mean, flights outside the envelope)."""
+    from uavwind.results.metrics import outside_envelope
+
+    dim = "wind.boundary_layer.shear_per_s"
+    rate = ds["energy_rate_fts"].sel(strategy=strategy)
+    per_heading = rate.mean("seed")
+    out = outside_envelope(ds).sel(strategy=strategy).sum([d for d in rate.dims if d != dim])
+    return (ds[dim].values, rate.mean(["seed", "heading"]).values, per_heading.min("heading").values, out.values,
+            int(np.prod([ds.sizes[d] for d in rate.dims if d != dim])))
+
+
+def glider_lines(out: Path) -> list[str]:
+    lines = ["### Zhao's glider in the shear layer", "",
+             "Heading-mean energy-height rate [ft/s] (>= 0: the glider holds its energy), `configs/glider.toml` "
+             "(linear layer, 1200 s flights, 12 headings; the layer is deterministic, so one seed), with the lowest "
+             "heading's and the flights outside the envelope (V_max, load factor 5, altitude band).", ""]
+    cases = [("glider_gust_aircraft", "gust_soaring", "`gust_soaring` (fitted at 0.0636 1/s), gust-soaring aircraft"),
+             ("glider_paper_rates", "gust_soaring", "`gust_soaring`, paper's rates"),
+             ("soaring_fast_autopilot", "dynamic_soaring", "`dynamic_soaring`, fast autopilot"),
+             ("soaring_paper_autopilot", "dynamic_soaring", "`dynamic_soaring`, paper's rates and gains"),
+             ("soaring_fast_autopilot_light_dryden", "dynamic_soaring",
+              "`dynamic_soaring`, fast autopilot, light Dryden turbulence added (4 seeds)")]
+    for name, strategy, label in cases:
+        where = out / name / ("sweep" if strategy == "gust_soaring" else "")
+        if not (where / "summary.csv").exists():
+            lines += [f"* {label}: not run yet.", ""]
+            continue
+        ds = uavwind.open_sweep(where)
+        shears, mean, low, outside, flights = _energy_rates(ds, strategy)
+        _, ref, _, _, _ = _energy_rates(ds, "reference")
+        cells = "; ".join(f"{b:g}: {m:+.2f} (lowest {lo:+.2f}, {int(o)}/{flights} out; reference {r:+.2f})"
+                          for b, m, lo, o, r in zip(shears, mean, low, outside, ref))
+        lines += [f"* **{label}** ({_grid(ds)}): {cells}.", ""]
+    return lines
+
+
+def section(out: Path) -> list[str]:
+    return ["## Harvesting", "",
+            "Issue #28's strategies, generated by `experiments/harvesting.py` from the results in "
+            "`experiments/results/harvesting/`: `gust_soaring` (the measured gust fed back to lift and airspeed at "
+            "10 Hz, Patel & Kroo's law; gains fitted by `uavwind tune`, Nelder-Mead, on training seeds and scored on "
+            "held-out ones) and `dynamic_soaring` (Zhao's least-shear loop for this glider, solved inside a margin "
+            "of V_max 190 of 200 ft/s and load factor 4.5 of 5, followed with its heading as the phase).", "",
+            *turbulence_lines(out), *sinusoid_lines(out), *glider_lines(out)]
 
 
 def loop(out: Path) -> Path:
@@ -113,6 +246,7 @@ def main(argv=None):
         if not args.from_results:
             settings = {**overrides, "guidance.dynamic_soaring.loop": str(loop(out))}
             run("glider.toml", out / name, args.resume, settings)
+    write_section(Path(args.report), section(out), SECTION, NEXT)
 
 
 if __name__ == "__main__":

@@ -31,10 +31,10 @@ def test_the_fit_lowers_the_training_objective(tuned):
     result, _ = tuned
     assert result.evaluations <= 12 and result.objective < result.objective_start
     assert result.start == {"lift_gain": 0.0, "lift_rate_gain": 0.0}  # the defaults: the reference flight
-    # From zero gains the objective starts at the reference's measure (the same flights).
-    scales = uavwind.problem(str(CONFIG), SETTINGS).scales
-    np.testing.assert_allclose([result.train.strategy_measure, result.train.reference_measure],
-                               scales.to_hp(np.asarray([result.objective, result.objective_start])), rtol=1e-12)
+    # Zero gains fly the reference bit for bit, so the relative objective starts at exactly 1.
+    assert result.objective_start == 1.0
+    np.testing.assert_allclose(result.objective, result.train.strategy_measure / result.train.reference_measure,
+                               rtol=1e-12)
     assert result.train.mean > 0.0 and result.history[-1][1] == pytest.approx(result.objective, rel=1e-12)
 
 
@@ -87,3 +87,15 @@ def test_an_existing_out_file_is_refused_and_kept(capsys, tmp_path):
     existing.write_text("keep = 1\n")
     assert cli.main(["tune", str(CONFIG), "--set", "guidance.strategy=gust_soaring", "--out", str(existing)]) == 2
     assert "exists" in capsys.readouterr().err and existing.read_text() == "keep = 1\n"
+
+
+def test_over_axes_trains_and_scores_on_every_value_of_the_axis():
+    lengths = [1000.0, 3000.0]
+    result = uavwind.tune(str(CONFIG), {**SETTINGS, "sweep.axes": {"wind.gust.length_ft": lengths}},
+                          gains=["lift_gain"], train_seeds=2, test_seeds=2, evaluations=4, over_axes=True)
+    assert result.objective_start == 1.0 and result.objective <= 1.0
+    assert result.train.headings == len(lengths) * len(HEADINGS)  # each value's headings pooled per seed
+    # Without the flag, the configured value alone.
+    one = uavwind.tune(str(CONFIG), {**SETTINGS, "sweep.axes": {"wind.gust.length_ft": lengths}}, gains=["lift_gain"],
+                       train_seeds=2, test_seeds=2, evaluations=1)
+    assert one.train.headings == len(HEADINGS)

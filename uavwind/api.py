@@ -124,7 +124,7 @@ def sweep(
 
 def tune(config, overrides: Mapping[str, Any] | None = None, *, out=None, gains=None, train_seeds: int = 4,
          test_seeds: int = 8, test_seed: int | None = None, method: str = "nelder-mead", evaluations: int = 120,
-         step: float = 0.5, progress=None, **sections):
+         step: float = 0.5, over_axes: bool = False, progress=None, **sections):
     """Fit the gains of the config's ``[guidance] strategy`` on training seeds and score them
     on held-out ones (``montecarlo.tuning``).
 
@@ -133,8 +133,8 @@ def tune(config, overrides: Mapping[str, Any] | None = None, *, out=None, gains=
             ``out`` is given (the tuned config extends it).
         out: a new TOML file: the config that flies the tuned gains on the held-out seeds
             (``tuning.tuned_config``), with the scores in its header; written after the fit.
-        gains, train_seeds, test_seeds, test_seed, method, evaluations, step, progress: as
-            for ``tuning.tune``.
+        gains, train_seeds, test_seeds, test_seed, method, evaluations, step, over_axes,
+            progress: as for ``tuning.tune``.
 
     Returns:
         ``tuning.TuneResult``.
@@ -159,7 +159,7 @@ def tune(config, overrides: Mapping[str, Any] | None = None, *, out=None, gains=
     cfg = config_mod.load(config, overrides, **sections)
     runtime.setup()
     result = tuning.tune(cfg, gains=gains, train_seeds=train_seeds, test_seeds=test_seeds, test_seed=test_seed,
-                         method=method, evaluations=evaluations, step=step, progress=progress)
+                         method=method, evaluations=evaluations, step=step, over_axes=over_axes, progress=progress)
     if target is not None:
         extends = os.path.relpath(Path(config).resolve(), target.parent.resolve())
         tuned = tuning.tuned_config(result, extends, {**(overrides or {}), **{

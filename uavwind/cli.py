@@ -266,7 +266,7 @@ def _cmd_tune(args) -> int:
     result = _interruptible(lambda: api.tune(
         args.config, _overrides(args.set), out=args.out, gains=gains, train_seeds=args.train_seeds,
         test_seeds=args.test_seeds, test_seed=args.test_seed, method=args.method, evaluations=args.evaluations,
-        step=args.step, progress=progress), lambda: "nothing was written" + (f" to {args.out}" if args.out else ""))
+        step=args.step, over_axes=args.over_axes, progress=progress), lambda: "nothing was written" + (f" to {args.out}" if args.out else ""))
     print(json.dumps(json_safe(result.to_dict()), indent=2) if args.json else result.summary())
     if args.out and not args.json:
         print(f"tuned config (the held-out seeds): {args.out}")
@@ -339,6 +339,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="nelder-mead (default, derivative-free) or gradient (L-BFGS-B, forward-mode autodiff)")
     t.add_argument("--evaluations", type=int, default=120, metavar="K", help="most objective evaluations (default 120)")
     t.add_argument("--step", type=float, default=0.5, help="Nelder-Mead's initial step per gain (default 0.5)")
+    t.add_argument("--over-axes", action="store_true",
+                   help="train and score on every value of the config's [sweep] axis (default: its configured value)")
     t.add_argument("--json", action="store_true", help="print one JSON object")
     t.add_argument("--quiet", action="store_true", help="no progress lines")
     t.set_defaults(func=_cmd_tune)

@@ -1,9 +1,11 @@
 """Fitting a strategy's gains by Monte Carlo rollouts on training seeds, scored on held-out ones.
 
 The objective is the strategy's own measure averaged over the training flights (the
-config's ``[sweep] headings_deg`` x seed indices 0 .. train_seeds - 1 of ``[wind] seed``):
-the energy-corrected power for a powered aircraft, minus the energy-height rate for an
-unpowered one (``flight.Summary``), both to be lowered.  The gains are numeric options of
+config's ``[sweep] headings_deg`` x seed indices 0 .. train_seeds - 1 of ``[wind] seed``),
+relative to the reference's over the same flights: the energy-corrected power for a powered
+aircraft, minus the energy-height rate for an unpowered one (``flight.Summary``), both to
+be lowered; with ``over_axes`` the mean of that ratio over the values of the config's
+``[sweep]`` axis (each value a grid point of the training, weighted alike).  The gains are numeric options of
 the strategy (``Strategy.OPTIONS``, linear in their normalized values), so the training
 flights are one compiled, vmapped program whose options are its arguments.
 
@@ -42,6 +44,8 @@ import numpy as np
 from scipy import optimize, stats
 
 from uavwind import guidance
+from uavwind.config.files import Overrides
+from uavwind.config.schema import axis_values
 from uavwind.config.validation import Config, component_table
 from uavwind.errors import ConfigError
 from uavwind.montecarlo.grid import heading_values
@@ -155,8 +159,9 @@ def _unit_leaves(strategy, table, scales, key) -> Any:
     return jax.tree_util.tree_unflatten(structure, [b - a for a, b in zip(one, two)])
 
 
-def _flights(prob: Problem, name: str, headings, base_seed: int, seeds: int) -> Callable:
-    """``options -> (measure of each flight (seeds, headings), of the reference's)`` (jitted)."""
+def _flights(prob: Problem, name: str, headings, base_seed: int, seeds: int) -> tuple[Callable, Callable]:
+    """``(options, model) -> measure of each flight (seeds, headings)`` of the strategy and
+    ``model -> the reference's`` (jitted; ``model`` one grid point's ``prob.model``)."""
     unpowered = prob.components.unpowered
     reference = prob.components._replace(strategy=prob.strategies.get("reference") or guidance.get("reference"))
     tuned = prob.components._replace(strategy=prob.strategies[name])
@@ -173,11 +178,30 @@ def _flights(prob: Problem, name: str, headings, base_seed: int, seeds: int) -> 
 
         return jax.vmap(lambda k: jax.vmap(lambda h: one(k, h))(psi))(keys)
 
-    def with_options(options):
-        return prob.model._replace(strategies={**prob.model.strategies, name: options})
+    def with_options(model, options):
+        return model._replace(strategies={**model.strategies, name: options})
 
-    return (jax.jit(lambda options: grid(with_options(options), tuned)),
-            jax.jit(lambda: grid(prob.model, reference)))
+    return (jax.jit(lambda options, model: grid(with_options(model, options), tuned)),
+            jax.jit(lambda model: grid(model, reference)))
+
+
+def _grid_models(cfg: Config, prob: Problem, over_axes: bool) -> list:
+    """The models of the training grid points: the config's, or (``over_axes``) one per value
+    of its ``[sweep] axes`` (at most one axis; each value must keep the compiled flight)."""
+    axes = cfg["sweep"]["axes"]
+    if not over_axes or not axes:
+        return [prob.model]
+    if len(axes) > 1:
+        raise ConfigError(f"--over-axes: the config has {len(axes)} [sweep] axes ({', '.join(axes)}); at most one")
+    (key, spec), = axes.items()
+    models = []
+    for v in axis_values(spec):
+        p = normalize(cfg.replace(Overrides({key: v}, {key: f"[sweep] axes {key} value {v!r}"})))
+        if (p.schedule, p.components, p.strategies) != (prob.schedule, prob.components, prob.strategies):
+            raise ConfigError(f"--over-axes: [sweep] axis {key} = {v!r} changes the compiled flight (a component, a "
+                              "static option or the time grid); train on one value instead")
+        models.append(p.model)
+    return models
 
 
 def _score(strategy_values, reference_values, base_seed, scales, unpowered) -> Score:
@@ -201,7 +225,7 @@ def _score(strategy_values, reference_values, base_seed, scales, unpowered) -> S
 
 
 def tune(cfg: Config, *, gains=None, train_seeds: int = 4, test_seeds: int = 8, test_seed: int | None = None,
-         method: str = "nelder-mead", evaluations: int = 120, step: float = 0.5,
+         method: str = "nelder-mead", evaluations: int = 120, step: float = 0.5, over_axes: bool = False,
          progress: Callable[[int, float], None] | None = None) -> TuneResult:
     """Fit the gains of the config's ``[guidance] strategy`` (module docstring).
 
@@ -214,6 +238,8 @@ def tune(cfg: Config, *, gains=None, train_seeds: int = 4, test_seeds: int = 8, 
         method: ``"nelder-mead"`` or ``"gradient"``.
         evaluations: the most objective evaluations of the fit.
         step: Nelder-Mead's initial simplex step in each gain [its config units].
+        over_axes: train (and score) on every value of the config's one ``[sweep]`` axis
+            (e.g. the paper's 25 frequencies), not only on its configured value.
         progress: called as ``progress(evaluation, best objective)``.
 
     Returns:
@@ -247,9 +273,14 @@ def tune(cfg: Config, *, gains=None, train_seeds: int = 4, test_seeds: int = 8, 
             leaves = jax.tree_util.tree_map(lambda a, u: a + x[i] * jnp.asarray(u, prob.dtype), leaves, units[k])
         return leaves
 
+    models = _grid_models(cfg, prob, over_axes)
     train, train_ref = _flights(prob, name, headings, base_seed, train_seeds)
-    # Non-finite flights make the objective +inf (Nelder-Mead rejects the point).
-    objective_of = jax.jit(lambda x: jnp.mean(train(options_of(x))))
+    references = [jnp.mean(train_ref(m)) for m in models]
+    # The mean over grid points of each one's measure relative to the reference's (1 at the
+    # reference; every point counts alike).  Non-finite flights make it +inf (Nelder-Mead
+    # rejects the point).
+    objective_of = jax.jit(lambda x: sum(jnp.mean(train(options_of(x), m)) / r for m, r in zip(models, references))
+                           / len(models))
     count, best, history = [0], [math.inf], []
     t0 = time.perf_counter()
 
@@ -293,9 +324,11 @@ def tune(cfg: Config, *, gains=None, train_seeds: int = 4, test_seeds: int = 8, 
     seconds = time.perf_counter() - t0
     tuned = {k: float(x[i]) for i, k in enumerate(keys)}
     options = options_of(jnp.asarray(x))
-    train_score = _score(train(options), train_ref(), base_seed, prob.scales, prob.components.unpowered)
+    # Scores pool the grid points' flights per seed (each point's headings side by side).
+    pooled = lambda fn, *a: np.concatenate([np.asarray(fn(*a, m)) for m in models], axis=1)
+    train_score = _score(pooled(train, options), pooled(train_ref), base_seed, prob.scales, prob.components.unpowered)
     test, test_ref = _flights(prob, name, headings, test_seed, test_seeds)
-    test_score = _score(test(options), test_ref(), test_seed, prob.scales, prob.components.unpowered)
+    test_score = _score(pooled(test, options), pooled(test_ref), test_seed, prob.scales, prob.components.unpowered)
     return TuneResult(name, tuned, start, method, count[0], train_score, test_score, objective_start, objective, seconds,
                       history)
 
