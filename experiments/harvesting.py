@@ -77,8 +77,9 @@ CASES = (
     ("glider_paper_rates", "glider.toml", {}, GLIDER),
     ("turbulence_gust_aircraft", "turbulence.toml", {**MODERATE, **GUST_RATES}, TURBULENCE),
     ("turbulence_paper_rates", "turbulence.toml", MODERATE, TURBULENCE),
-    # The next design for the +5 % target: every RK4 step (50 Hz), started from the 10 Hz fit.
-    ("turbulence_gust_aircraft_50hz", "turbulence.toml",
+    # The next design for the +5 % target: every RK4 step (50 Hz) and the flight path's return
+    # (flight_path_gain) fitted too, started from the 10 Hz fit.
+    ("turbulence_gust_aircraft_next", "turbulence.toml",
      {**MODERATE, **GUST_RATES, "guidance.gust_soaring.update_hz": 50.0, **FIRST_FIT}, TURBULENCE),
 )
 # Nelder-Mead's budget: 120 evaluations for the first fit (moderate turbulence, gust-soaring

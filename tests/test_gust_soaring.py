@@ -2,11 +2,11 @@
 a sinusoidal vertical gust, and its options' rules.
 
 The closed form (``guidance/gust_soaring.py``'s docstring, derived here again): with the law
-Delta C_L = K_w g / V + K_r w' / V (g the high-passed gust) the flight path obeys
-gamma' = -K_gamma gamma + rho_bar V Delta C_L, so for w = A sin(omega t) the flight path is
+Delta C_L = K_w g / V + K_r w' / V (g the high-passed gust) and the flight-path gain f the
+flight path obeys gamma' = -K_gamma (1 - f) gamma + rho_bar V Delta C_L, so for w = A sin(omega t) the flight path is
 gamma = Im(G A e^{i omega t}) with
 
-    G = rho_bar (K_w H_f + i omega K_r) e^{-i omega dt_u / 2} / (i omega + K_gamma),
+    G = rho_bar (K_w H_f + i omega K_r) e^{-i omega dt_u / 2} / (i omega + K_gamma (1 - f)),
 
 H_f the discrete first-order high-pass of the mean filter at the update interval dt_u and
 e^{-i omega dt_u/2} the command's hold over an update.  The gust does the work
@@ -68,6 +68,7 @@ def test_zero_gains_fly_the_reference_bit_for_bit(reference):
     {"lift_rate_gain": 2.0, "update_hz": 50.0},
     {"lift_gain": 2.0, "lift_rate_gain": -1.0, "mean_s": 5.0, "update_hz": 50.0},
     {"lift_gain": -2.0, "update_hz": 50.0},
+    {"lift_gain": 2.0, "flight_path_gain": 0.5, "update_hz": 50.0},
 ])
 def test_harvest_in_a_sinusoidal_vertical_gust_matches_the_closed_form(reference, options):
     prob, summary = _fly(_config("gust_soaring", **options))
@@ -85,7 +86,8 @@ def test_harvest_in_a_sinusoidal_vertical_gust_matches_the_closed_form(reference
     z = np.exp(1j * omega * update)
     high_pass = (1.0 - weight) * (1.0 - 1.0 / z) / (1.0 - (1.0 - weight) / z)
     k_w, k_r = options.get("lift_gain", 0.0), sc.time(options.get("lift_rate_gain", 0.0))
-    g = rho_bar * (k_w * high_pass + 1j * omega * k_r) * np.exp(-0.5j * omega * update) / (1j * omega + k_gamma)
+    k_return = k_gamma * (1.0 - options.get("flight_path_gain", 0.0))  # the flight path's return rate
+    g = rho_bar * (k_w * high_pass + 1j * omega * k_r) * np.exp(-0.5j * omega * update) / (1j * omega + k_return)
     expected = -0.5 * v * amplitude**2 * omega * g.imag
     # What the closed form leaves out: the third order in A (+-0.25 % here, +-1 % at 1 ft/s)
     # and the start's transient (the flight path from 0, the mean from the first sample:

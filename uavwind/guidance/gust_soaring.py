@@ -19,11 +19,15 @@ and the law, in lift coefficient and airspeed (V the measured airspeed):
     Delta C_L = lift_gain w / V + lift_rate_gain w' / V
     V_c = V_ref - airspeed_gain u - airspeed_rate_gain u'
 
+and ``flight_path_gain`` g keeps a fraction of the flight path's departure from the
+reference's in the command, gamma_c = gamma_ref + g (gamma - gamma_ref) + (the lift term
+below), so the tracking law returns the flight path at K_gamma (1 - g) instead of K_gamma.
+
 Why these terms (small amplitude, straight flight, NOTES 1 units).  The total energy
 e = V^2/2 + h changes at e' = P - V D - V W_V' + W_h, so a vertical gust gives the aircraft
 the power W_h - V sin(gamma) W_h'; its mean along a straight path is -V <gamma w'>, zero
 unless the flight path leads the gust's rate.  With the law's Delta C_L the flight path obeys
-gamma' = -K_gamma (gamma - gamma_ref) + rho_bar V Delta C_L, so lift in phase with the
+gamma' = -K_gamma (1 - g) (gamma - gamma_ref) + rho_bar V Delta C_L, so lift in phase with the
 updraft (``lift_gain`` > 0) makes gamma lag w by less than a quarter period and the mean
 -V <gamma w'> positive: the harvest is first order in the gain while the induced drag of
 Delta C_L is second order (``tests/test_gust_soaring.py`` checks the closed form).  The
@@ -71,6 +75,9 @@ GAINS = {
                             example="0.0", default=0.0),
     "airspeed_rate_gain": number("gust_soaring: airspeed command decrease per tailwind rate u' [s]",
                                  example="0.0", default=0.0),
+    "flight_path_gain": number("gust_soaring: fraction of the flight path's departure from the reference's that the "
+                               "command keeps (1: no return to it; 0: the tracking law's return at K_gamma)",
+                               example="0.0", default=0.0),
 }
 MEAN_S = number("gust_soaring: time constant of the mean wind the gust is measured from [s]", 0, lo_open=True,
                 example="20.0", default=20.0)
@@ -90,6 +97,7 @@ class GustSoaringOptions(NamedTuple):
         lift_rate_gain: Delta C_L per (w' / V), per normalized time.
         airspeed_gain: Delta V_c per u (dimensionless).
         airspeed_rate_gain: Delta V_c per u', normalized time.
+        flight_path_gain: the fraction g of gamma - gamma_ref kept in gamma_c.
         mean_weight: the mean filter's weight per update, 1 - exp(-1 / (update_hz mean_s)).
     """
 
@@ -97,6 +105,7 @@ class GustSoaringOptions(NamedTuple):
     lift_rate_gain: jnp.ndarray
     airspeed_gain: jnp.ndarray
     airspeed_rate_gain: jnp.ndarray
+    flight_path_gain: jnp.ndarray
     mean_weight: jnp.ndarray
 
 
@@ -140,7 +149,7 @@ class GustSoaring(Strategy):
     def normalize(self, table, scales):
         weight = -math.expm1(-1.0 / (table["update_hz"] * table["mean_s"]))
         return GustSoaringOptions(table["lift_gain"], scales.time(table["lift_rate_gain"]), table["airspeed_gain"],
-                                  scales.time(table["airspeed_rate_gain"]), weight)
+                                  scales.time(table["airspeed_rate_gain"]), table["flight_path_gain"], weight)
 
     def check(self, table):
         out = rate.check(table)
@@ -167,7 +176,8 @@ class GustSoaring(Strategy):
         v = flight.airspeed
         delta_cl = (o.lift_gain * gust[2] + o.lift_rate_gain * rate[2]) / v
         airspeed = ref.airspeed - o.airspeed_gain * dot(gust, e_v) - o.airspeed_rate_gain * dot(rate, e_v)
-        flight_path = ref.flight_path + ac.rho_bar * v * delta_cl / context.loop.gains.k_gamma
+        flight_path = (ref.flight_path + o.flight_path_gain * (flight.flight_path - ref.flight_path)
+                       + ac.rho_bar * v * delta_cl / context.loop.gains.k_gamma)
         lo, hi = v_min(ac), ac.v_max
         clipped_v = jnp.clip(airspeed, lo, hi)
         clipped_g = jnp.clip(flight_path, -GAMMA_MAX, GAMMA_MAX)
