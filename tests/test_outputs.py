@@ -107,7 +107,8 @@ def test_the_module_graph_has_no_cycle():
 
 # The layers of README.md's Layout, in order: a module imports only from its own layer and
 # the ones above it (the leaves first, the public faces last).
-LAYERS = (("uavwind.errors", "uavwind.numerics", "uavwind.trig", "uavwind.registry", "uavwind.settings", "uavwind.runtime"),
+LAYERS = (("uavwind.errors", "uavwind.numerics", "uavwind.trig", "uavwind.registry", "uavwind.settings", "uavwind.runtime",
+           "uavwind.filenames"),
           ("uavwind.wind",), ("uavwind.model",), ("uavwind.guidance",), ("uavwind.optimal",), ("uavwind.config",),
           ("uavwind.simulation",),
           ("uavwind.results",), ("uavwind.montecarlo",), ("uavwind.api", "uavwind.cli", "uavwind.__main__"))

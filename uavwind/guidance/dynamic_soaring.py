@@ -44,7 +44,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavwind.errors import ConfigError
-from uavwind.guidance import rate
+from uavwind.filenames import OPTIMUM_JSON, OPTIMUM_ZARR
+import uavwind.guidance.rate as rate
 from uavwind.guidance.base import GuidanceEvents, Strategy, register
 from uavwind.settings import Key, number
 
@@ -108,9 +109,7 @@ class ShearEstimate(NamedTuple):
 
 def _read_loop(path: str) -> tuple[dict, dict]:
     """(trajectory arrays, the solve's config) of an ``uavwind optimize --out`` directory."""
-    import xarray as xr
-
-    from uavwind.results.optimum import OPTIMUM_JSON, OPTIMUM_ZARR
+    import xarray as xr  # the results stack, only where a loop is read
 
     where = Path(path)
     if not (where / OPTIMUM_JSON).is_file() or not (where / OPTIMUM_ZARR).is_dir():

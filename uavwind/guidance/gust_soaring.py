@@ -56,7 +56,7 @@ from typing import ClassVar, NamedTuple
 
 import jax.numpy as jnp
 
-from uavwind.guidance import rate
+import uavwind.guidance.rate as rate
 from uavwind.guidance.base import GuidanceEvents, Strategy, register
 from uavwind.model.aircraft import v_min
 from uavwind.model.dynamics import air_velocity, attitude, ground_velocity, wind_rate

@@ -15,8 +15,7 @@ import xarray as xr
 
 from uavwind.errors import OutputError
 
-OPTIMUM_ZARR = "optimum.zarr"
-OPTIMUM_JSON = "optimum.json"
+from uavwind.filenames import OPTIMUM_JSON, OPTIMUM_ZARR  # noqa: F401  (re-exported)
 OPTIMUM_FIGURE = "optimum"
 
 # name: (units, long name) of each trajectory variable (``problems``' decode).
