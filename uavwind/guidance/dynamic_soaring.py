@@ -33,7 +33,6 @@ rather than re-solved each cycle.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -46,7 +45,7 @@ import numpy as np
 from uavwind.errors import ConfigError
 from uavwind.filenames import OPTIMUM_JSON, OPTIMUM_ZARR
 import uavwind.guidance.rate as rate
-from uavwind.guidance.base import GuidanceEvents, Strategy, register
+from uavwind.guidance.base import GuidanceEvents, register
 from uavwind.settings import Key, number
 
 TABLE_POINTS = 720  # the loop's schedule, tabulated per half degree of its heading
@@ -148,7 +147,7 @@ def schedule(trajectory: dict, scales, points: int = TABLE_POINTS) -> tuple[np.n
 
 
 @dataclass(frozen=True)
-class DynamicSoaring(Strategy):
+class DynamicSoaring(rate.Fast):
     """The loop follower (module docstring).
 
     Attributes:
@@ -165,17 +164,6 @@ class DynamicSoaring(Strategy):
     @property
     def commands_flight_path(self) -> bool:
         return True
-
-    @property
-    def updates_per_interval(self) -> int:
-        return self.per_interval
-
-    def configure(self, table, scales):
-        del scales
-        return dataclasses.replace(self, loop=table["loop"], per_interval=rate.updates_per_interval(table))
-
-    def check(self, table):
-        return rate.check(table)
 
     def normalize(self, table, scales):
         trajectory, meta = _read_loop(table["loop"])

@@ -49,7 +49,6 @@ The commands are clipped to the speed range [V_min, V_max] and |gamma_c| <= 80 d
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import ClassVar, NamedTuple
@@ -57,7 +56,7 @@ from typing import ClassVar, NamedTuple
 import jax.numpy as jnp
 
 import uavwind.guidance.rate as rate
-from uavwind.guidance.base import GuidanceEvents, Strategy, register
+from uavwind.guidance.base import GuidanceEvents, register
 from uavwind.model.aircraft import v_min
 from uavwind.model.dynamics import air_velocity, attitude, ground_velocity, wind_rate
 from uavwind.numerics import dot
@@ -117,7 +116,7 @@ class GustSoaringState(NamedTuple):
 
 
 @dataclass(frozen=True)
-class GustSoaring(Strategy):
+class GustSoaring(rate.Fast):
     """The gust-soaring feedback (module docstring).
 
     Attributes:
@@ -138,21 +137,13 @@ class GustSoaring(Strategy):
     def commands_flight_path(self) -> bool:
         return True
 
-    @property
-    def updates_per_interval(self) -> int:
-        return self.per_interval
-
-    def configure(self, table, scales):
-        del scales
-        return dataclasses.replace(self, per_interval=rate.updates_per_interval(table))
-
     def normalize(self, table, scales):
         weight = -math.expm1(-1.0 / (table["update_hz"] * table["mean_s"]))
         return GustSoaringOptions(table["lift_gain"], scales.time(table["lift_rate_gain"]), table["airspeed_gain"],
                                   scales.time(table["airspeed_rate_gain"]), table["flight_path_gain"], weight)
 
     def check(self, table):
-        out = rate.check(table)
+        out = super().check(table)
         if table["fitted_seed"] >= 0 and table["fitted_seeds"] > 0 and table["fitted_seed"] == table["wind.seed"]:
             out.append(("fitted_seed", table["fitted_seed"],
                         f"a base seed other than [wind] seed = {table['wind.seed']}: these gains were fitted on its "

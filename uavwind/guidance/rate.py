@@ -1,4 +1,5 @@
-"""Strategies that update faster than the paper's guidance interval: their ``update_hz`` key.
+"""Strategies that update faster than the paper's guidance interval: their ``update_hz`` key
+and their base class ``Fast``.
 
 A strategy with ``updates_per_interval`` > 1 (``Strategy``) is updated that many times per
 ``[guidance] update_s``; its rate is its own ``[guidance.NAME] update_hz``, whose period must
@@ -7,6 +8,10 @@ be a whole number of RK4 steps and divide the interval (``check``).
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
+from uavwind.guidance.base import Strategy
 from uavwind.settings import Key, number
 
 READS = ("guidance.update_s", "simulation.dt_s")
@@ -46,3 +51,25 @@ def check(table) -> list:
     if table["update_hz"] < SLOWEST_HZ * (1.0 - 1e-12):
         return [("update_hz", table["update_hz"], f"at least {SLOWEST_HZ:g} Hz: the law acts at the gust's timescale")]
     return []
+
+
+@dataclass(frozen=True)
+class Fast(Strategy):
+    """A strategy updated ``update_hz`` times a second: its ``STATIC`` maps ``update_hz`` to
+    the field ``per_interval``, which ``configure`` sets to the updates per interval.
+
+    Attributes:
+        per_interval: updates per guidance interval.
+    """
+
+    per_interval: int = 1
+
+    @property
+    def updates_per_interval(self) -> int:
+        return self.per_interval
+
+    def configure(self, table, scales):
+        return dataclasses.replace(super().configure(table, scales), per_interval=updates_per_interval(table))
+
+    def check(self, table):
+        return check(table)
