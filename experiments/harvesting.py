@@ -64,6 +64,17 @@ SOARING_CASES = (
     ("soaring_paper_autopilot", SOARING),
     ("soaring_fast_autopilot_light_dryden", {**GUST_RATES, **FAST_TRACKING, **SOARING, **LIGHT_DRYDEN}),
 )
+# The planner's terminal cost-to-go on the pilot grid of guidance/horizon.py's docstring
+# (the paper's sinusoid at five frequencies, 12 headings, seed 0, 1200 s).
+PILOT = {"sweep.strategies": ["reference", "horizon"], "sweep.seeds": 1,
+         "sweep.headings_deg": {"start": 0.0, "stop": 360.0, "step": 30.0},
+         "sweep.axes": {"wind.sinusoidal.frequency_rad_per_ft": [3e-4, 1e-3, 3e-3, 1e-2, 5e-2]}}
+PLANNER_CASES = (
+    ("planner_8s_none", {**PILOT, "guidance.horizon.terminal": "none"}),
+    ("planner_8s_steady", {**PILOT, "guidance.horizon.terminal": "steady"}),
+    ("planner_16s_steady", {**PILOT, "guidance.horizon.terminal": "steady", "guidance.horizon.horizon_s": 16.0,
+                            "guidance.horizon.segments": 4}),
+)
 # (name, config, training overrides, scoring sweep's overrides)
 FIRST_FIT = json.loads('{"guidance.gust_soaring.lift_gain": 0.445502, "guidance.gust_soaring.lift_rate_gain": -4.05641, '
                        '"guidance.gust_soaring.airspeed_gain": -0.458159, "guidance.gust_soaring.airspeed_rate_gain": 2.25345}')
@@ -211,6 +222,23 @@ def glider_lines(out: Path) -> list[str]:
     return lines
 
 
+def planner_lines(out: Path) -> list[str]:
+    lines = ["### The planner's terminal cost-to-go", "",
+             "`horizon` (track prediction, taper) on the pilot grid of `guidance/horizon.py` (the paper's sinusoid, "
+             "12 headings, seed 0, 1200 s, paper's rates), energy-corrected benefit at "
+             "3e-4 / 1e-3 / 3e-3 / 1e-2 / 5e-2 rad/ft (one seed: no interval):", ""]
+    for name, label in (("planner_8s_none", "8 s, 2 segments, terminal none"),
+                        ("planner_8s_steady", "8 s, 2 segments, terminal steady"),
+                        ("planner_16s_steady", "16 s, 4 segments, terminal steady")):
+        if not (out / name / "summary.csv").exists():
+            lines += [f"* {label}: not run yet."]
+            continue
+        r = _rows(out / name)
+        r = r[r["strategy"] == "horizon"].sort_values("frequency_rad_per_ft")
+        lines.append(f"* {label}: " + " / ".join(f"{b:+.1f}" for b in r["benefit_pct"]) + " %")
+    return lines + [""]
+
+
 def _met(ok: bool) -> str:
     return "**met**" if ok else "**missed**"
 
@@ -272,7 +300,7 @@ def section(out: Path) -> list[str]:
             "10 Hz, Patel & Kroo's law; gains fitted by `uavwind tune`, Nelder-Mead, on training seeds and scored on "
             "held-out ones) and `dynamic_soaring` (Zhao's least-shear loop for this glider, solved inside a margin "
             "of V_max 190 of 200 ft/s and load factor 4.5 of 5, followed with its heading as the phase).", "",
-            *turbulence_lines(out), *sinusoid_lines(out), *glider_lines(out), *target_lines(out)]
+            *turbulence_lines(out), *sinusoid_lines(out), *glider_lines(out), *planner_lines(out), *target_lines(out)]
 
 
 def loop(out: Path) -> Path:
@@ -302,6 +330,11 @@ def main(argv=None):
         if not args.from_results:
             settings = {**overrides, "guidance.dynamic_soaring.loop": str(loop(out))}
             run("glider.toml", out / name, args.resume, settings)
+    for name, overrides in PLANNER_CASES:
+        if args.only and name not in args.only:
+            continue
+        if not args.from_results:
+            run("paper.toml", out / name, args.resume, overrides)
     write_section(Path(args.report), section(out), SECTION, NEXT)
 
 

@@ -253,3 +253,30 @@ def test_planner_flights_batched_equal_the_single_flights_bit_for_bit():
         alone = fly("horizon", **{"simulation.heading_deg": heading})
         assert float(batched.mean_power[i]) == alone.mean_power
         assert float(batched.energy_corrected_power[i]) == alone.energy_corrected_power
+
+
+def test_the_steady_terminal_charges_the_speed_a_plan_ends_at():
+    """In calm air from trim: the hold plan costs the trim power with or without the terminal
+    term (its last command is V_ref, whose steady power is the trim's); a plan ending 10 ft/s
+    fast is charged another horizon at that speed's steady power, rho_bar V^3 C_D0 + K /
+    (rho_bar V) (NOTES 2), weighted T against the taper's T/2."""
+    prob, _, state, measurement, context = at_start(NOWIND, {"guidance.strategy": "horizon"})
+    strategy = prob.components.strategy
+    assert strategy.terminal == "none" and strategy.weight == "taper"
+    ac = prob.model.aircraft
+    steady = lambda v: float(ac.rho_bar) * v**3 * float(ac.cd0) + float(ac.k) / (float(ac.rho_bar) * v)
+    v_ref = float(context.reference.airspeed)
+    hold = jnp.stack([jnp.asarray([v_ref, 0.0, 0.0])] * strategy.segments)
+    fast = hold.at[-1, 0].set(v_ref + prob.scales.speed(10.0))
+
+    @jax.jit
+    def values(commands):
+        return [dataclasses.replace(strategy, terminal=t).rollout(commands, measurement.state, context, context.loop)[0]
+                for t in ("none", "steady")]
+
+    none, with_tail = (float(v) for v in values(hold))
+    assert none == pytest.approx(steady(v_ref), rel=1e-6) and with_tail == pytest.approx(none, rel=1e-6)
+    none, with_tail = (float(v) for v in values(fast))
+    v1 = v_ref + prob.scales.speed(10.0)
+    assert with_tail == pytest.approx((0.5 * none + steady(v1)) / 1.5, rel=1e-12)
+    assert with_tail > none  # the faster end is dearer than the horizon's own mean

@@ -24,6 +24,12 @@ Objective (its table's ``weight``), normalized, T the horizon:
   taper weights the wind work by the mean over the horizon instead of its end, and in
   steady flight (and in the linear shear) both give the same J.
 
+Terminal cost-to-go (its table's ``terminal``): ``"steady"`` appends another horizon flown
+at the last segment's airspeed command at its steady no-wind power V D (in the
+energy-corrected measure the change to that speed costs nothing extra), so a plan is charged
+for the speed it leaves the aircraft at; ``"none"`` (default) ends the plan at its horizon.
+The numbers: ``experiments/REPORT.md``, "Harvesting".
+
 Predictions (its table's ``prediction``):
 
 * ``"taylor"``: the in-situ sample extended by its gradient and rate,
@@ -89,7 +95,7 @@ import jax.numpy as jnp
 
 from uavwind.guidance.base import GuidanceEvents, Strategy, register
 from uavwind.guidance.problem import DECISIONS, GAMMA
-from uavwind.model.aircraft import v_min
+from uavwind.model.aircraft import level_power, v_min
 from uavwind.model.closed_loop import Loop, Work, advance
 from uavwind.model.tracking import Command, wrap_angle
 from uavwind.numerics import matvec
@@ -167,6 +173,10 @@ WEIGHTS = ("taper", "uniform")
 HORIZON_WEIGHT = choice('the weight of the energy-corrected power over the horizon, "taper" (1 - t/T) or '
                         '"uniform" (the plain mean, whose end-of-horizon wind work a plan can game)',
                         lambda: list(WEIGHTS), example='"taper"', default="taper")
+TERMINALS = ("none", "steady")
+TERMINAL = choice('the cost-to-go after the horizon, "none" or "steady" (the last segment\'s airspeed command held '
+                  "for another horizon at its steady no-wind power, V D)", lambda: list(TERMINALS), example='"none"',
+                  default="none")
 TRACK_SAMPLES = integer('prediction = "track": samples kept (one per update, the newest included) for the backcast',
                         1, example="4", default=4)
 
@@ -191,6 +201,7 @@ class Horizon(Strategy):
         rollout_steps: RK4 steps per segment (ceil(segment length / rollout_dt_s)).
         track_samples: samples of the ``"track"`` fit.
         weight: ``"taper"`` or ``"uniform"`` (``weight``).
+        terminal: ``"none"`` or ``"steady"`` (``terminal``: the module docstring).
     """
 
     axes: tuple = (0, 1)
@@ -201,12 +212,13 @@ class Horizon(Strategy):
     rollout_steps: int = 8
     track_samples: int = 4
     weight: str = "taper"
+    terminal: str = "none"
     reads: ClassVar = ("guidance.update_s",)
 
     @property
     def keys(self):
         keys = {"horizon_s": HORIZON_S, "segments": SEGMENTS, "iterations": ITERATIONS, "rollout_dt_s": ROLLOUT_DT_S,
-                "weight": HORIZON_WEIGHT}
+                "weight": HORIZON_WEIGHT, "terminal": TERMINAL}
         if self.prediction != "truth":  # the clairvoyant flies the true field
             keys.update(prediction=PREDICTION, track_samples=TRACK_SAMPLES)
         return keys
@@ -231,6 +243,7 @@ class Horizon(Strategy):
             rollout_steps=max(1, math.ceil(segment_s / table["rollout_dt_s"] - 1e-9)),
             track_samples=self.track_samples if truth else int(table["track_samples"]),
             weight=table["weight"],
+            terminal=table["terminal"],
         )
 
     def check(self, table):
@@ -347,6 +360,12 @@ class Horizon(Strategy):
             value = (power - (mean(ke_sum, ke0, ke1) - ke0) - (mean(h_sum, h0, h1) - h0)) / (0.5 * n * dt)
         else:
             value = (power - (ke1 - ke0) - (h1 - h0)) / (n * dt)
+        if self.terminal == "steady":
+            # Another horizon at the last airspeed command's steady power, weighted as long as
+            # it lasts against the horizon's own weight (its integral: T/2 tapered, T uniform).
+            span = (0.5 if taper else 1.0) * n * dt
+            tail = level_power(context.aircraft, commands[-1, 0])
+            value = (value * span + tail * n * dt) / (span + n * dt)
         if self.commands_flight_path:
             value = value + BAND_WEIGHT * band_sum / n
         return value, final, work
