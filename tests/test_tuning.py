@@ -31,8 +31,9 @@ def test_the_fit_lowers_the_training_objective(tuned):
     result, _ = tuned
     assert result.evaluations <= 12 and result.objective < result.objective_start
     assert result.start == {"lift_gain": 0.0, "lift_rate_gain": 0.0}  # the defaults: the reference flight
-    # Zero gains fly the reference bit for bit, so the relative objective starts at exactly 1.
-    assert result.objective_start == 1.0
+    # Zero gains fly the reference (bit for bit in one program: test_gust_soaring), so the
+    # relative objective starts at 1, to the last bits two compiled programs may differ by.
+    assert result.objective_start == pytest.approx(1.0, rel=1e-12)
     np.testing.assert_allclose(result.objective, result.train.strategy_measure / result.train.reference_measure,
                                rtol=1e-12)
     assert result.train.mean > 0.0 and result.history[-1][1] == pytest.approx(result.objective, rel=1e-12)
@@ -93,7 +94,7 @@ def test_over_axes_trains_and_scores_on_every_value_of_the_axis():
     lengths = [1000.0, 3000.0]
     result = uavwind.tune(str(CONFIG), {**SETTINGS, "sweep.axes": {"wind.gust.length_ft": lengths}},
                           gains=["lift_gain"], train_seeds=2, test_seeds=2, evaluations=4, over_axes=True)
-    assert result.objective_start == 1.0 and result.objective <= 1.0
+    assert result.objective_start == pytest.approx(1.0, rel=1e-12) and result.objective < 1.0
     assert result.train.headings == len(lengths) * len(HEADINGS)  # each value's headings pooled per seed
     # Without the flag, the configured value alone.
     one = uavwind.tune(str(CONFIG), {**SETTINGS, "sweep.axes": {"wind.gust.length_ft": lengths}}, gains=["lift_gain"],

@@ -49,6 +49,7 @@ from uavwind.config.schema import axis_values
 from uavwind.config.validation import Config, component_table
 from uavwind.errors import ConfigError
 from uavwind.montecarlo.grid import heading_values
+from uavwind.numerics import ordered_sum
 from uavwind.simulation import flight
 from uavwind.simulation.problem import Problem, normalize
 from uavwind.wind.base import wind_key
@@ -185,6 +186,14 @@ def _flights(prob: Problem, name: str, headings, base_seed: int, seeds: int) -> 
             jax.jit(lambda model: grid(model, reference)))
 
 
+def _mean_flights(values):
+    """The mean over each grid point's flights (the last two axes) in a fixed order: the
+    strategy's and the reference's means come from different programs, and a reduction's
+    association (so its last bits) could differ between them (``numerics``)."""
+    flat = values.reshape(values.shape[:-2] + (-1,))
+    return ordered_sum([flat[..., j] for j in range(flat.shape[-1])]) / flat.shape[-1]
+
+
 def _grid_models(cfg: Config, prob: Problem, over_axes: bool) -> list:
     """The models of the training grid points: the config's, or (``over_axes``) one per value
     of its ``[sweep] axes`` (at most one axis; each value must keep the compiled flight)."""
@@ -273,14 +282,18 @@ def tune(cfg: Config, *, gains=None, train_seeds: int = 4, test_seeds: int = 8, 
             leaves = jax.tree_util.tree_map(lambda a, u: a + x[i] * jnp.asarray(u, prob.dtype), leaves, units[k])
         return leaves
 
-    models = _grid_models(cfg, prob, over_axes)
-    train, train_ref = _flights(prob, name, headings, base_seed, train_seeds)
-    references = [jnp.mean(train_ref(m)) for m in models]
+    # The grid points stacked on a leading axis: one vmapped program flies them all (a Python
+    # loop over them would run batches 25 times smaller).
+    models = jax.tree_util.tree_map(lambda *leaves: jnp.stack([jnp.asarray(x) for x in leaves]),
+                                    *_grid_models(cfg, prob, over_axes))
+    train_one, train_ref_one = _flights(prob, name, headings, base_seed, train_seeds)
+    train = jax.jit(jax.vmap(train_one, in_axes=(None, 0)))
+    train_ref = jax.jit(jax.vmap(train_ref_one))
+    references = _mean_flights(train_ref(models))
     # The mean over grid points of each one's measure relative to the reference's (1 at the
     # reference; every point counts alike).  Non-finite flights make it +inf (Nelder-Mead
     # rejects the point).
-    objective_of = jax.jit(lambda x: sum(jnp.mean(train(options_of(x), m)) / r for m, r in zip(models, references))
-                           / len(models))
+    objective_of = jax.jit(lambda x: jnp.mean(_mean_flights(train(options_of(x), models)) / references))
     count, best, history = [0], [math.inf], []
     t0 = time.perf_counter()
 
@@ -325,10 +338,13 @@ def tune(cfg: Config, *, gains=None, train_seeds: int = 4, test_seeds: int = 8, 
     tuned = {k: float(x[i]) for i, k in enumerate(keys)}
     options = options_of(jnp.asarray(x))
     # Scores pool the grid points' flights per seed (each point's headings side by side).
-    pooled = lambda fn, *a: np.concatenate([np.asarray(fn(*a, m)) for m in models], axis=1)
-    train_score = _score(pooled(train, options), pooled(train_ref), base_seed, prob.scales, prob.components.unpowered)
-    test, test_ref = _flights(prob, name, headings, test_seed, test_seeds)
-    test_score = _score(pooled(test, options), pooled(test_ref), test_seed, prob.scales, prob.components.unpowered)
+    pooled = lambda values: np.concatenate(list(np.asarray(values)), axis=1)
+    train_score = _score(pooled(train(options, models)), pooled(train_ref(models)), base_seed, prob.scales,
+                         prob.components.unpowered)
+    test_one, test_ref_one = _flights(prob, name, headings, test_seed, test_seeds)
+    test, test_ref = jax.vmap(test_one, in_axes=(None, 0)), jax.vmap(test_ref_one)
+    test_score = _score(pooled(test(options, models)), pooled(test_ref(models)), test_seed, prob.scales,
+                        prob.components.unpowered)
     return TuneResult(name, tuned, start, method, count[0], train_score, test_score, objective_start, objective, seconds,
                       history)
 
