@@ -72,8 +72,6 @@ PILOT = {"sweep.strategies": ["reference", "horizon"], "sweep.seeds": 1,
 PLANNER_CASES = (
     ("planner_8s_none", {**PILOT, "guidance.horizon.terminal": "none"}),
     ("planner_8s_steady", {**PILOT, "guidance.horizon.terminal": "steady"}),
-    ("planner_16s_steady", {**PILOT, "guidance.horizon.terminal": "steady", "guidance.horizon.horizon_s": 16.0,
-                            "guidance.horizon.segments": 4}),
 )
 # (name, config, training overrides, scoring sweep's overrides)
 FIRST_FIT = json.loads('{"guidance.gust_soaring.lift_gain": 0.445502, "guidance.gust_soaring.lift_rate_gain": -4.05641, '
@@ -83,7 +81,6 @@ CASES = (
     ("sinusoid_paper_rates", "paper.toml", TRAIN_SINUSOID, SINUSOID),
     # The next design for the sinusoid's targets: fitted on all 25 frequencies (held-out seeds still).
     ("sinusoid_all_frequencies_gust_aircraft", "paper.toml", {**TRAIN_SINUSOID, **GUST_RATES}, SINUSOID),
-    ("sinusoid_all_frequencies_paper_rates", "paper.toml", TRAIN_SINUSOID, SINUSOID),
     ("glider_gust_aircraft", "glider.toml", GUST_RATES, GLIDER),
     ("glider_paper_rates", "glider.toml", {}, GLIDER),
     ("turbulence_gust_aircraft", "turbulence.toml", {**MODERATE, **GUST_RATES}, TURBULENCE),
@@ -96,7 +93,7 @@ CASES = (
 # Nelder-Mead's budget: 120 evaluations for the first fit (moderate turbulence, gust-soaring
 # aircraft), whose best changed by 0.011 % after its 60th; 60 for the others.
 EVALUATIONS = {"turbulence_gust_aircraft": 120}
-OVER_AXES = ("sinusoid_all_frequencies_gust_aircraft", "sinusoid_all_frequencies_paper_rates")
+OVER_AXES = ("sinusoid_all_frequencies_gust_aircraft",)
 
 
 def tune_case(name, config, overrides, out: Path, resume: bool) -> dict:
@@ -165,8 +162,7 @@ def sinusoid_lines(out: Path) -> list[str]:
              "channel acts.", ""]
     for name, label in (("sinusoid_gust_aircraft", "gust-soaring aircraft, fitted at 1e-2 rad/ft"),
                         ("sinusoid_paper_rates", "paper's rates, fitted at 1e-2 rad/ft"),
-                        ("sinusoid_all_frequencies_gust_aircraft", "gust-soaring aircraft, fitted on all 25 frequencies"),
-                        ("sinusoid_all_frequencies_paper_rates", "paper's rates, fitted on all 25 frequencies")):
+                        ("sinusoid_all_frequencies_gust_aircraft", "gust-soaring aircraft, fitted on all 25 frequencies")):
         if not (out / name / "sweep" / "summary.csv").exists():
             lines += [f"* {label}: not run yet.", ""]
             continue
@@ -228,8 +224,7 @@ def planner_lines(out: Path) -> list[str]:
              "12 headings, seed 0, 1200 s, paper's rates), energy-corrected benefit at "
              "3e-4 / 1e-3 / 3e-3 / 1e-2 / 5e-2 rad/ft (one seed: no interval):", ""]
     for name, label in (("planner_8s_none", "8 s, 2 segments, terminal none"),
-                        ("planner_8s_steady", "8 s, 2 segments, terminal steady"),
-                        ("planner_16s_steady", "16 s, 4 segments, terminal steady")):
+                        ("planner_8s_steady", "8 s, 2 segments, terminal steady")):
         if not (out / name / "summary.csv").exists():
             lines += [f"* {label}: not run yet."]
             continue
@@ -265,7 +260,7 @@ def target_lines(out: Path) -> list[str]:
         row = _rows(f).set_index("strategy").loc["gust_soaring"]
         lines.append(f"* With the paper's rates the same law gets {_ci(row)} (what the rate limits leave).")
     for label, names in (("gust-soaring aircraft", ("sinusoid_gust_aircraft", "sinusoid_all_frequencies_gust_aircraft")),
-                         ("paper's rates", ("sinusoid_paper_rates", "sinusoid_all_frequencies_paper_rates"))):
+                         ("paper's rates", ("sinusoid_paper_rates",))):
         for name in names:
             if not (out / name / "sweep" / "summary.csv").exists():
                 continue
