@@ -37,6 +37,7 @@ TRAIN = {"guidance.strategy": "gust_soaring", "simulation.duration_s": 120.0}
 SCORE = {"simulation.duration_s": 1200.0, "sweep.seeds": 8}
 MODERATE = {"wind.turbulence.intensity": "moderate", "sweep.axes": {}}
 TURBULENCE = {**SCORE, "sweep.strategies": ["reference", "gust_soaring", "airspeed+heading", "exact"]}
+TURBULENCE_GUST_ONLY = {**SCORE, "sweep.strategies": ["reference", "gust_soaring"]}  # the others: the first case
 FREQUENCIES = {"min": 1e-4, "max": 1e-1, "count": 24, "include": [0.05]}  # the paper's 25 (configs/paper.toml)
 SINUSOID = {**SCORE, "sweep.strategies": ["reference", "gust_soaring", "exact"],
             "sweep.headings_deg": {"start": 0.0, "stop": 360.0, "step": 15.0},
@@ -84,11 +85,11 @@ CASES = (
     ("glider_gust_aircraft", "glider.toml", GUST_RATES, GLIDER),
     ("glider_paper_rates", "glider.toml", {}, GLIDER),
     ("turbulence_gust_aircraft", "turbulence.toml", {**MODERATE, **GUST_RATES}, TURBULENCE),
-    ("turbulence_paper_rates", "turbulence.toml", MODERATE, TURBULENCE),
     # The next design for the +5 % target: every RK4 step (50 Hz) and the flight path's return
     # (flight_path_gain) fitted too, started from the 10 Hz fit.
     ("turbulence_gust_aircraft_next", "turbulence.toml",
-     {**MODERATE, **GUST_RATES, "guidance.gust_soaring.update_hz": 50.0, **FIRST_FIT}, TURBULENCE),
+     {**MODERATE, **GUST_RATES, "guidance.gust_soaring.update_hz": 50.0, **FIRST_FIT}, TURBULENCE_GUST_ONLY),
+    ("turbulence_paper_rates", "turbulence.toml", MODERATE, TURBULENCE_GUST_ONLY),
 )
 # Nelder-Mead's budget: 120 evaluations for the first fit (moderate turbulence, gust-soaring
 # aircraft), whose best changed by 0.011 % after its 60th; 60 for the others.
@@ -192,15 +193,15 @@ def sinusoid_lines(out: Path) -> list[str]:
 
 
 def _energy_rates(ds, strategy: str) -> tuple:
-    """(shears, heading-and-seed mean energy-height rate [ft/s], its lowest heading mean, flights outside the envelope)."""
-    from uavwind.results.metrics import outside_envelope
-
-    dim = "wind.boundary_layer.shear_per_s"
-    rate = ds["energy_rate_fts"].sel(strategy=strategy)
-    per_heading = rate.mean("seed")
-    out = outside_envelope(ds).sel(strategy=strategy).sum([d for d in rate.dims if d != dim])
-    return (ds[dim].values, rate.mean(["seed", "heading"]).values, per_heading.min("heading").values, out.values,
-            int(np.prod([ds.sizes[d] for d in rate.dims if d != dim])))
+    """(shears, heading-and-seed mean energy-height rate [ft/s], its lowest heading mean,
+    flights outside the envelope, flights per shear) of ``strategy``."""
+    dim = next(d for d in ds["energy_rate_fts"].dims if d not in ("strategy", "seed", "heading"))
+    pick = lambda v: ds[v].sel(strategy=strategy)
+    rate = pick("energy_rate_fts")
+    outside = ((pick("above_vmax_fraction") > 0) | (pick("altitude_band_fraction") > 0)
+               | (pick("load_factor_fraction") > 0)).sum(["seed", "heading"])
+    return (ds[dim].values, rate.mean(["seed", "heading"]).values, rate.mean("seed").min("heading").values,
+            outside.values, ds.sizes["seed"] * ds.sizes["heading"])
 
 
 def glider_lines(out: Path) -> list[str]:
