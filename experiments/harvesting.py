@@ -50,8 +50,11 @@ TRAIN_SINUSOID = {"wind.sinusoidal.frequency_rad_per_ft": 1e-2, "sweep.headings_
 # inside a margin (V_max 190 of 200 ft/s, load factor 4.5 of 5) so the follower's overshoot
 # stays inside the envelope; flown by an autopilot fast enough for a 22 s loop (the
 # gust-soaring rates, tracking K_Psi = K_gamma = 10 per normalized time, 1.6 /s) and by the paper's.
-LOOP = {"aircraft.weight_lb": 180.0, "aircraft.v_max_fts": 190.0, "aircraft.load_factor_max": 4.5,
-        "optimal.nodes": 41}
+LOOPS = {"glider_margin": {"aircraft.weight_lb": 180.0, "aircraft.v_max_fts": 190.0, "aircraft.load_factor_max": 4.5,
+                           "optimal.nodes": 41},
+         # The next design where turbulence's gust loads leave the envelope: a wider margin.
+         "glider_wide_margin": {"aircraft.weight_lb": 180.0, "aircraft.v_max_fts": 175.0,
+                                "aircraft.load_factor_max": 4.0, "optimal.nodes": 41}}
 FAST_TRACKING = {"tracking.k_psi": 10.0, "tracking.k_gamma": 10.0}
 SHEARS = [0.04, 0.0636, 0.0681, 0.07, 0.075, 0.0795, 0.1, 0.2]
 SOARING = {"simulation.duration_s": 1200.0, "sweep.seeds": 1, "sweep.strategies": ["reference", "dynamic_soaring"],
@@ -59,10 +62,13 @@ SOARING = {"simulation.duration_s": 1200.0, "sweep.seeds": 1, "sweep.strategies"
 LIGHT_DRYDEN = {"wind.model": ["boundary_layer", "turbulence"], "wind.turbulence.spectrum": "dryden",
                 "wind.turbulence.intensity": "light", "wind.turbulence.altitude_ft": 300.0, "sweep.seeds": 4,
                 "sweep.axes": {"wind.boundary_layer.shear_per_s": [0.0681, 0.0795, 0.1, 0.2]}}
-SOARING_CASES = (
-    ("soaring_fast_autopilot", {**GUST_RATES, **FAST_TRACKING, **SOARING}),
-    ("soaring_paper_autopilot", SOARING),
-    ("soaring_fast_autopilot_light_dryden", {**GUST_RATES, **FAST_TRACKING, **SOARING, **LIGHT_DRYDEN}),
+SOARING_CASES = (  # (name, loop, overrides)
+    ("soaring_fast_autopilot", "glider_margin", {**GUST_RATES, **FAST_TRACKING, **SOARING}),
+    ("soaring_paper_autopilot", "glider_margin", SOARING),
+    ("soaring_fast_autopilot_light_dryden", "glider_margin", {**GUST_RATES, **FAST_TRACKING, **SOARING, **LIGHT_DRYDEN}),
+    ("soaring_fast_autopilot_light_dryden_wide_margin", "glider_wide_margin",
+     {**GUST_RATES, **FAST_TRACKING, **SOARING, **LIGHT_DRYDEN,
+      "sweep.axes": {"wind.boundary_layer.shear_per_s": [0.075, 0.0795, 0.1]}}),
 )
 # The planner's terminal cost-to-go on the pilot grid of guidance/horizon.py's docstring
 # (the paper's sinusoid at five frequencies, 12 headings, seed 0, 1200 s).
@@ -213,7 +219,10 @@ def glider_lines(out: Path) -> list[str]:
              ("soaring_fast_autopilot", "dynamic_soaring", "`dynamic_soaring`, fast autopilot"),
              ("soaring_paper_autopilot", "dynamic_soaring", "`dynamic_soaring`, paper's rates and gains"),
              ("soaring_fast_autopilot_light_dryden", "dynamic_soaring",
-              "`dynamic_soaring`, fast autopilot, light Dryden turbulence added (4 seeds)")]
+              "`dynamic_soaring`, fast autopilot, light Dryden turbulence added (4 seeds)"),
+             ("soaring_fast_autopilot_light_dryden_wide_margin", "dynamic_soaring",
+              "`dynamic_soaring`, fast autopilot, light Dryden, the wide-margin loop (V_max 175 ft/s, load factor 4: "
+              "beta* 0.0731 1/s)")]
     for name, strategy, label in cases:
         where = out / name / ("sweep" if strategy == "gust_soaring" else "")
         if not (where / "summary.csv").exists():
@@ -282,7 +291,9 @@ def target_lines(out: Path) -> list[str]:
                          f"({below} of {len(r)} frequencies below); at least +5 % at the best {_met(top >= 5.0)} "
                          f"(best {top:+.2f} %).")
     for name, label in (("soaring_fast_autopilot", "without turbulence"),
-                        ("soaring_fast_autopilot_light_dryden", "with light Dryden turbulence")):
+                        ("soaring_fast_autopilot_light_dryden", "with light Dryden turbulence"),
+                        ("soaring_fast_autopilot_light_dryden_wide_margin",
+                         "with light Dryden turbulence, the wide-margin loop")):
         if not (out / name / "summary.csv").exists():
             continue
         ds = uavwind.open_sweep(out / name)
@@ -308,11 +319,11 @@ def section(out: Path) -> list[str]:
             *turbulence_lines(out), *sinusoid_lines(out), *glider_lines(out), *planner_lines(out), *target_lines(out)]
 
 
-def loop(out: Path) -> Path:
+def loop(out: Path, name: str) -> Path:
     """The loop ``dynamic_soaring`` flies (``uavwind optimize``, once)."""
-    where = out / "loops" / "glider_margin"
+    where = out / "loops" / name
     if not (where / "optimum.json").exists():
-        uavwind.optimize(str(REPO / "configs" / "zhao.toml"), LOOP, out=where)
+        uavwind.optimize(str(REPO / "configs" / "zhao.toml"), LOOPS[name], out=where)
     return where
 
 
@@ -322,11 +333,11 @@ def main(argv=None):
     args = ap.parse_args(argv)
     uavwind.setup()
     out = Path(args.out)
-    for name, overrides in SOARING_CASES:
+    for name, loop_name, overrides in SOARING_CASES:
         if args.only and name not in args.only:
             continue
         if not args.from_results:
-            settings = {**overrides, "guidance.dynamic_soaring.loop": str(loop(out))}
+            settings = {**overrides, "guidance.dynamic_soaring.loop": str(loop(out, loop_name))}
             sweep("glider.toml", out / name, args.resume, settings)
     for name, config, overrides, score in CASES:
         if args.only and name not in args.only:
