@@ -233,7 +233,10 @@ def glider_lines(out: Path) -> list[str]:
         _, ref, _, _, _ = _energy_rates(ds, "reference")
         cells = "; ".join(f"{b:g}: {m:+.2f} (lowest {lo:+.2f}, {int(o)}/{flights} out; reference {r:+.2f})"
                           for b, m, lo, o, r in zip(shears, mean, low, outside, ref))
-        lines += [f"* **{label}** ({_grid(ds)}): {cells}.", ""]
+        why = ", ".join(f"{what} {100 * float(ds[v].sel(strategy=strategy).mean()):.1f} %" for v, what in (
+            ("load_factor_fraction", "load factor above 5"), ("above_vmax_fraction", "above V_max"),
+            ("altitude_band_fraction", "beyond the altitude band")))
+        lines += [f"* **{label}** ({_grid(ds)}): {cells}.  Steps outside the envelope, mean over the grid: {why}.", ""]
     return lines
 
 
