@@ -69,6 +69,10 @@ SOARING_CASES = (  # (name, loop, overrides)
     ("soaring_fast_autopilot_light_dryden_wide_margin", "glider_wide_margin",
      {**GUST_RATES, **FAST_TRACKING, **SOARING, **LIGHT_DRYDEN,
       "sweep.axes": {"wind.boundary_layer.shear_per_s": [0.075, 0.0795, 0.1]}}),
+    # The next design: the follower's flight-path command capped at load factor 4.5.
+    ("soaring_fast_autopilot_light_dryden_load_limit", "glider_margin",
+     {**GUST_RATES, **FAST_TRACKING, **SOARING, **LIGHT_DRYDEN, "guidance.dynamic_soaring.load_factor_limit": 4.5,
+      "sweep.axes": {"wind.boundary_layer.shear_per_s": [0.0795, 0.1]}}),
 )
 # The planner's terminal cost-to-go on the pilot grid of guidance/horizon.py's docstring
 # (the paper's sinusoid at five frequencies, 12 headings, seed 0, 1200 s).
@@ -222,7 +226,9 @@ def glider_lines(out: Path) -> list[str]:
               "`dynamic_soaring`, fast autopilot, light Dryden turbulence added (4 seeds)"),
              ("soaring_fast_autopilot_light_dryden_wide_margin", "dynamic_soaring",
               "`dynamic_soaring`, fast autopilot, light Dryden, the wide-margin loop (V_max 175 ft/s, load factor 4: "
-              "beta* 0.0731 1/s)")]
+              "beta* 0.0731 1/s)"),
+             ("soaring_fast_autopilot_light_dryden_load_limit", "dynamic_soaring",
+              "`dynamic_soaring`, fast autopilot, light Dryden, `load_factor_limit = 4.5`")]
     for name, strategy, label in cases:
         where = out / name / ("sweep" if strategy == "gust_soaring" else "")
         if not (where / "summary.csv").exists():
@@ -296,7 +302,9 @@ def target_lines(out: Path) -> list[str]:
     for name, label in (("soaring_fast_autopilot", "without turbulence"),
                         ("soaring_fast_autopilot_light_dryden", "with light Dryden turbulence"),
                         ("soaring_fast_autopilot_light_dryden_wide_margin",
-                         "with light Dryden turbulence, the wide-margin loop")):
+                         "with light Dryden turbulence, the wide-margin loop"),
+                        ("soaring_fast_autopilot_light_dryden_load_limit",
+                         "with light Dryden turbulence, load_factor_limit = 4.5")):
         if not (out / name / "summary.csv").exists():
             continue
         ds = uavwind.open_sweep(out / name)

@@ -90,3 +90,14 @@ def test_bad_loops_and_options_exit_2(loop, override, needle, capsys):
     assert cli.main(args) == 2
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err
+
+
+def test_a_load_factor_limit_keeps_the_follower_inside_the_envelope(loop):
+    """Zhao's loop rides its load-factor bound (5, the envelope's) at 10 of its points, and the
+    follower overshoots it; with a limit of 4.5 its flight-path command is capped where the
+    tracking law would ask for more, and no step exceeds 5."""
+    result, _ = loop
+    free, _, _, _ = _fly(loop, result.shear_per_s)
+    capped, _, _, _ = _fly(loop, result.shear_per_s, **{"guidance.dynamic_soaring.load_factor_limit": 4.5})
+    assert free.health["load_factor_fraction"] > 0.01
+    assert capped.health["load_factor_fraction"] == 0.0

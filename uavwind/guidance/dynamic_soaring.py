@@ -46,6 +46,8 @@ from uavwind.errors import ConfigError
 from uavwind.filenames import OPTIMUM_JSON, OPTIMUM_ZARR
 import uavwind.guidance.rate as rate
 from uavwind.guidance.base import GuidanceEvents, register
+from uavwind.model.dynamics import attitude, wind_rates
+from uavwind.model.tracking import wrap_angle
 from uavwind.settings import Key, number
 
 TABLE_POINTS = 720  # the loop's schedule, tabulated per half degree of its heading
@@ -67,6 +69,9 @@ LOOP = Key(_path, "dynamic_soaring: the loop to fly, the --out directory of `uav
            "(e.g. configs/zhao.toml's min_shear_loop)", example='"results/zhao_loop"', default="results/zhao_loop")
 SHEAR_S = number("dynamic_soaring: time constant of the low-pass filter on the measured shear dW/dh [s] (turbulence's "
                  "gradients are larger than a soaring shear)", 0, lo_open=True, example="10.0", default=10.0)
+LOAD_FACTOR_LIMIT = number("dynamic_soaring: the load factor its commands may ask of the tracking law (0: no limit); "
+                           "the flight-path command is capped where the loop and the gusts would ask for more", 0,
+                           example="0.0", default=0.0)
 ENGAGE = number("dynamic_soaring: fly the loop where the measured shear |dW/dh| is at least this fraction of the "
                 "loop's, else the reference glide", 0, example="1.0", default=1.0)
 
@@ -84,6 +89,7 @@ class LoopSchedule(NamedTuple):
         shear: the loop's |dW/dh| (per normalized time).
         engage: the ``engage`` fraction.
         shear_weight: the shear filter's weight per update, 1 - exp(-1 / (update_hz shear_s)).
+        load_factor_limit: the ``load_factor_limit`` (0: none).
     """
 
     phase: jnp.ndarray
@@ -97,6 +103,7 @@ class LoopSchedule(NamedTuple):
     shear: jnp.ndarray
     engage: jnp.ndarray
     shear_weight: jnp.ndarray
+    load_factor_limit: jnp.ndarray
 
 
 class ShearEstimate(NamedTuple):
@@ -158,7 +165,7 @@ class DynamicSoaring(rate.Fast):
     loop: str = "results/zhao_loop"
     per_interval: int = 200
     STATIC: ClassVar = {"loop": ("loop", LOOP), "update_hz": ("per_interval", UPDATE_HZ)}
-    OPTIONS: ClassVar = {"engage": ENGAGE, "shear_s": SHEAR_S}
+    OPTIONS: ClassVar = {"engage": ENGAGE, "shear_s": SHEAR_S, "load_factor_limit": LOAD_FACTOR_LIMIT}
     reads: ClassVar = (*rate.READS, *LOOP_KEYS, *LOOP_BOUNDS)
 
     @property
@@ -185,7 +192,7 @@ class DynamicSoaring(rate.Fast):
         phase, v, gamma, psi_rate, gamma_rate, start = schedule(trajectory, scales)
         return LoopSchedule(phase, v, gamma, psi_rate, gamma_rate, start, np.sign(psi_rate[0]),
                             math.radians(layer["direction_deg"]), scales.per_time(shear), table["engage"],
-                            -math.expm1(-1.0 / (table["update_hz"] * table["shear_s"])))
+                            -math.expm1(-1.0 / (table["update_hz"] * table["shear_s"])), table["load_factor_limit"])
 
     def init(self, context):
         return ShearEstimate(jnp.zeros(2, context.reference.airspeed.dtype), jnp.asarray(False))
@@ -206,11 +213,32 @@ class DynamicSoaring(rate.Fast):
             heading=flight.heading + at(o.heading_rate) / gains.k_psi,
             flight_path=at(o.flight_path) + at(o.flight_path_rate) / gains.k_gamma,
         )
+        command = command._replace(flight_path=jnp.where(o.load_factor_limit > 0, jnp.minimum(
+            command.flight_path, self._flight_path_cap(flight, measurement.wind, command, context)), command.flight_path))
         engaged = shear >= o.engage * o.shear
         ok = jnp.all(jnp.isfinite(jnp.stack(list(command))))
         use = engaged & ok
         command = type(command)(*(jnp.where(use, c, r) for c, r in zip(command, ref)))
         return command, ShearEstimate(estimate, jnp.asarray(True)), GuidanceEvents.none()._replace(fallback=engaged & ~ok)
+
+
+    @staticmethod
+    def _flight_path_cap(flight, wind, command, context):
+        """The largest gamma_c whose tracking-law lift stays within ``load_factor_limit``: the law
+        asks for n = sqrt(lateral^2 + vertical^2) (``tracking``), lateral fixed by the heading
+        command, vertical = cos(gamma) - W_gamma' + V K_gamma (gamma_t - gamma); for a glider
+        gamma_t = asin(sin(gamma_c) + K_V (V - V_c)) is inverted (measured state and wind)."""
+        gains, limit = context.loop.gains, context.options.load_factor_limit
+        angles = attitude(flight.heading, flight.flight_path)
+        rates = wind_rates(flight, wind, angles)
+        v, cg = flight.airspeed, angles.cos_flight_path
+        lateral = rates.heading - v * cg * gains.k_psi * wrap_angle(flight.heading - command.heading)
+        vertical = jnp.sqrt(jnp.maximum(limit**2 - lateral**2, 0.0))
+        target = flight.flight_path + (vertical - cg + rates.flight_path) / (v * gains.k_gamma)
+        if context.loop.unpowered:
+            sin_c = jnp.sin(jnp.clip(target, -0.5 * jnp.pi, 0.5 * jnp.pi)) - gains.k_v * (v - command.airspeed)
+            return jnp.arcsin(jnp.clip(sin_c, -1.0, 1.0))
+        return target
 
 
 register("dynamic_soaring", DynamicSoaring())
