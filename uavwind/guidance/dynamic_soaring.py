@@ -47,7 +47,7 @@ from uavwind.filenames import OPTIMUM_JSON, OPTIMUM_ZARR
 import uavwind.guidance.rate as rate
 from uavwind.guidance.base import GuidanceEvents, register
 from uavwind.model.dynamics import attitude, wind_rates
-from uavwind.model.tracking import wrap_angle
+from uavwind.model.tracking import demands
 from uavwind.settings import Key, number
 
 TABLE_POINTS = 720  # the loop's schedule, tabulated per half degree of its heading
@@ -225,18 +225,18 @@ class DynamicSoaring(rate.Fast):
     @staticmethod
     def _flight_path_cap(flight, wind, command, context):
         """The largest gamma_c whose tracking-law lift stays within ``load_factor_limit``: the law
-        asks for n = sqrt(lateral^2 + vertical^2) (``tracking``), lateral fixed by the heading
-        command, vertical = cos(gamma) - W_gamma' + V K_gamma (gamma_t - gamma); for a glider
-        gamma_t = asin(sin(gamma_c) + K_V (V - V_c)) is inverted (measured state and wind)."""
-        gains, limit = context.loop.gains, context.options.load_factor_limit
+        asks for n = sqrt(lateral^2 + vertical^2) (``tracking.demands``), lateral fixed by the
+        heading command and vertical linear in the tracked gamma_t (slope V K_gamma); for a
+        glider gamma_t = asin(sin(gamma_c) + K_V (V - V_c)) is inverted (measured state and wind)."""
+        loop, limit = context.loop, context.options.load_factor_limit
         angles = attitude(flight.heading, flight.flight_path)
         rates = wind_rates(flight, wind, angles)
-        v, cg = flight.airspeed, angles.cos_flight_path
-        lateral = rates.heading - v * cg * gains.k_psi * wrap_angle(flight.heading - command.heading)
-        vertical = jnp.sqrt(jnp.maximum(limit**2 - lateral**2, 0.0))
-        target = flight.flight_path + (vertical - cg + rates.flight_path) / (v * gains.k_gamma)
-        if context.loop.unpowered:
-            sin_c = jnp.sin(jnp.clip(target, -0.5 * jnp.pi, 0.5 * jnp.pi)) - gains.k_v * (v - command.airspeed)
+        lateral, vertical, target = demands(flight, command, rates, loop.gains, angles.cos_flight_path, loop.unpowered)
+        allowed = jnp.sqrt(jnp.maximum(limit**2 - lateral**2, 0.0))
+        v = flight.airspeed
+        target = target + (allowed - vertical) / (v * loop.gains.k_gamma)
+        if loop.unpowered:
+            sin_c = jnp.sin(jnp.clip(target, -0.5 * jnp.pi, 0.5 * jnp.pi)) - loop.gains.k_v * (v - command.airspeed)
             return jnp.arcsin(jnp.clip(sin_c, -1.0, 1.0))
         return target
 

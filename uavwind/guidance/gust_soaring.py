@@ -59,10 +59,10 @@ import uavwind.guidance.rate as rate
 from uavwind.guidance.base import GuidanceEvents, register
 from uavwind.model.aircraft import v_min
 from uavwind.model.dynamics import air_velocity, attitude, ground_velocity, wind_rate
+from uavwind.model.tracking import GAMMA_MAX
 from uavwind.numerics import dot
 from uavwind.settings import integer, number
 
-GAMMA_MAX = math.radians(80.0)  # |gamma_c| bound: the bank law divides by cos(gamma)
 
 UPDATE_HZ = rate.update_hz("gust_soaring", 10.0)
 GAINS = {

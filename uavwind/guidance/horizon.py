@@ -97,7 +97,7 @@ from uavwind.guidance.base import GuidanceEvents, Strategy, register
 from uavwind.guidance.problem import DECISIONS, GAMMA
 from uavwind.model.aircraft import level_power, v_min
 from uavwind.model.closed_loop import Loop, Work, advance
-from uavwind.model.tracking import Command, wrap_angle
+from uavwind.model.tracking import GAMMA_MAX, Command, wrap_angle
 from uavwind.numerics import matvec
 from uavwind.settings import choice, integer, number
 from uavwind.wind.base import WindSample
@@ -106,7 +106,6 @@ PREDICTIONS = ("taylor", "track")
 TRIAL_RADII = (2.0, 1.0, 0.25)  # relative to the trust radius
 INITIAL_RADIUS = 0.5  # in box units (the first segment's box is [-1, 1])
 SHRINK = 0.125  # the radius after an iteration that lowered nothing
-GAMMA_MAX = math.radians(80.0)  # |gamma_c| bound: the bank law divides by cos(gamma)
 BAND_WEIGHT = 100.0  # altitude-band penalty per (normalized length)^2, mean over the rollout
 
 

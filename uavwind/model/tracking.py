@@ -34,6 +34,7 @@ give the same C_L; they differ where the bank angle saturates.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -83,6 +84,25 @@ def _limit(desired, anchor, elapsed, lower, upper, rate):
     return applied, desired != bounded, applied != bounded
 
 
+# |gamma_c| bound of the strategies that command the flight path: the bank law divides by cos(gamma).
+GAMMA_MAX = math.radians(80.0)
+
+
+def demands(state: FlightState, command: Command, rates: WindRates, gains: TrackingGains, cos_flight_path,
+            unpowered: bool = False):
+    """``(lateral, vertical, gamma_t)``: the numerator and denominator of the paper's tan(mu)
+    law, the lift (in weights) the law asks for across and in the vertical plane, and the
+    flight path it tracks (gamma_c, or for an unpowered aircraft the module docstring's
+    gamma_t).  The load factor asked for is sqrt(lateral^2 + vertical^2)."""
+    v, g = state.airspeed, state.flight_path
+    lateral = rates.heading - v * cos_flight_path * gains.k_psi * wrap_angle(state.heading - command.heading)
+    target = command.flight_path
+    if unpowered:
+        target = jnp.arcsin(jnp.clip(sincos(target)[0] + gains.k_v * (v - command.airspeed), -1.0, 1.0))
+    vertical = cos_flight_path - rates.flight_path - v * gains.k_gamma * (g - target)
+    return lateral, vertical, target
+
+
 def controls(
     state: FlightState,
     command: Command,
@@ -112,14 +132,9 @@ def controls(
     Returns:
         ``(Controls, LimitFlags)``.
     """
-    v, g = state.airspeed, state.flight_path
-    sg, cg = sincos(g) if attitude is None else (attitude.sin_flight_path, attitude.cos_flight_path)
-    # Numerator and denominator of the paper's tan(mu) law.
-    lateral = rates.heading - v * cg * gains.k_psi * wrap_angle(state.heading - command.heading)
-    target = command.flight_path
-    if unpowered:
-        target = jnp.arcsin(jnp.clip(sincos(target)[0] + gains.k_v * (v - command.airspeed), -1.0, 1.0))
-    vertical = cg - rates.flight_path - v * gains.k_gamma * (g - target)
+    v = state.airspeed
+    sg, cg = sincos(state.flight_path) if attitude is None else (attitude.sin_flight_path, attitude.cos_flight_path)
+    lateral, vertical, _ = demands(state, command, rates, gains, cg, unpowered)
     bank, bank_bound, bank_rate = _limit(
         arctan2(lateral, vertical), anchor.bank, elapsed, -aircraft.bank_max, aircraft.bank_max, aircraft.bank_rate
     )
