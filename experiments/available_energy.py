@@ -71,7 +71,7 @@ NOTES = {
               "its ground (the minimum-sink glide loses 364 ft in 120 s); a first run floored at the ground (-90 ft) "
               "left the optimum infeasible from every glide guess at 0 to 0.1 1/s (the glide leaves the band; "
               "0.2 1/s: +4.17 ft/s).  V_max is glider.toml's 200 ft/s, under which Zhao's least shear of an "
-              "energy-neutral loop is 0.065465 1/s (README, Optimal control); an energy-neutral flight has benefit "
+              "energy-neutral loop is 0.065465 1/s (docs/optimal.md); an energy-neutral flight has benefit "
               "100 %.",
     "vertical_gust": "The wavelengths of 100 and 300 ft of the 3-D section (1 to 4 s of flight) are left out: the "
                      "mesh (nodes 1.5 s apart) does not resolve them.",

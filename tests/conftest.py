@@ -32,6 +32,15 @@ uavwind.setup()  # float64 and the XLA flags, before any test makes an array
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIGS = REPO / "configs"
+DOCS = REPO / "docs"
+
+
+def extending_example() -> str:
+    """The complete example of docs/extending.md (its first Python block), as source."""
+    import re
+
+    text = (DOCS / "extending.md").read_text()
+    return re.search(r"```python\n(.*?)```", text, re.S).group(1)
 
 # NOTES section 1 / 2 constants (dimensional), used for independent expectations.
 V_N_FTS = 134.5

@@ -1,7 +1,7 @@
 """The component contract, driven by the registries: every registered wind model and sensor model.
 
 The models are read from ``wind.WIND_MODELS`` and ``sensors.SENSORS`` when this module is
-collected, so a model that a module registers (the README's "Extending uavwind" example,
+collected, so a model that a module registers (the "Extending uavwind" example of docs/extending.md,
 executed here as tests/test_extending.py executes it) is checked like the built-in ones and
 no list of models is written here.  Every wind model, with its default table (a config that
 extends configs/scaneagle.toml with ``wind.model = NAME``), must
@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from collections.abc import Callable
 from functools import partial
 from typing import NamedTuple
@@ -47,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO
+from conftest import CONFIGS, extending_example
 from helpers import assert_refused
 
 from uavwind import config, wind
@@ -65,7 +64,7 @@ EPS64 = float(np.finfo(np.float64).eps)
 
 
 def _readme_extension():
-    """Run the README's "Extending uavwind" block (as tests/test_extending.py's fixture does)
+    """Run docs/extending.md's example (as tests/test_extending.py's fixture does)
     and take back what it registered: ``({"wind": {name: model}, "sensors": {...}}, error)``.
 
     Unregistered at once, so that test_extending.py's fixture can register its own copy; the
@@ -76,10 +75,7 @@ def _readme_extension():
     before = {kind: set(r.names()) for kind, r in registries.items()}
     error = None
     try:
-        text = (REPO / "README.md").read_text()
-        section = text[text.index("## Extending uavwind"):]
-        code = re.search(r"```python\n(.*?)```", section, re.DOTALL).group(1)
-        exec(compile(code, "README.md (Extending uavwind)", "exec", dont_inherit=True),  # noqa: S102 -- the README's own code
+        exec(compile(extending_example(), "docs/extending.md", "exec", dont_inherit=True),  # noqa: S102 -- the docs' own code
              {"__name__": "readme_extending_example"})
     except Exception as e:  # noqa: BLE001 -- reported by test_the_readme_extension_is_checked
         error = f"{type(e).__name__}: {e}"
@@ -99,7 +95,7 @@ SENSOR_NAMES = sorted({*sensors.SENSORS.names(), *EXTENSION["sensors"]})
 
 @pytest.fixture(scope="module", autouse=True)
 def extension():
-    """The README example's wind and sensor models, registered for this module's tests."""
+    """The docs example's wind and sensor models, registered for this module's tests."""
     registries = {"wind": wind.WIND_MODELS, "sensors": sensors.SENSORS}
     for kind, items in EXTENSION.items():
         for name, item in items.items():
@@ -112,7 +108,7 @@ def extension():
 
 def test_the_readme_extension_is_checked():
     if EXTENSION_ERROR is not None:
-        pytest.skip(f"README's 'Extending uavwind' block does not run, its models are not checked here: {EXTENSION_ERROR}")
+        pytest.skip(f"docs/extending.md's example does not run, its models are not checked here: {EXTENSION_ERROR}")
     assert "rotating" in WIND_NAMES and "wind_bias" in SENSOR_NAMES
 
 
@@ -415,7 +411,7 @@ def _refused(component) -> list:
 
 
 def _lookup(kind, name):
-    """The registered component (or the README example's, registered by the fixture)."""
+    """The registered component (or the docs example's, registered by the fixture)."""
     return EXTENSION[kind].get(name) or {"wind": wind.get, "sensors": sensors.get}[kind](name)
 
 

@@ -316,22 +316,28 @@ def test_config_round_trips_through_to_dict():
     assert again.data == cfg.data
 
 
-# ---------------------------------------------------------------- README reference
+# ---------------------------------------------------------------- the configuration reference
 
 
-def test_readme_documents_every_config_key():
-    """Every section and key of the schema appears in README.md (as `key` or section.key)."""
-    readme = REPO / "README.md"
-    assert readme.exists(), "README.md is missing"
-    text = readme.read_text()
-    missing = []
-    for section, keys in schema().items():
-        if f"[{section}]" not in text and f"`{section}`" not in text:
-            missing.append(f"[{section}]")
-        for key in keys:
-            if not re.search(rf"`{re.escape(key)}`|{re.escape(section)}\.{re.escape(key)}\b", text):
-                missing.append(f"{section}.{key}")
-    assert not missing, f"README.md does not document: {missing}"
+def test_the_configuration_reference_documents_every_key():
+    """The docs' configuration reference (``markdown_reference``, which docs/hooks/generate.py
+    appends to docs/configuration.md) has one row per key of the schema, each with a doc and
+    an example; the generator is what the docs build runs."""
+    from uavwind.config import markdown_reference
+
+    base = {"aircraft": {"weight_lb": 44.0}}
+    rows = re.findall(r"^\| `\[(.+?)\]` \| `(.+?)` \| (.*?) \| (.*?) \| (.*?) \| `(.*)` \|$", markdown_reference(base), re.M)
+    expected = [(section, key) for section, keys in schema().items() for key in keys]
+    assert [row[:2] for row in rows] == expected
+    assert [f"{s}.{k}" for s, k, doc, allowed, _, example in rows if not doc.strip() or not allowed or not example.strip()] == []
+    cells = {f"{s}.{k}": (allowed, default) for s, k, _, allowed, default, _ in rows}
+    # what validation allows, its default, and a required key's value in the base config
+    assert cells["aircraft.weight_lb"] == ("a number > 0", "required; `44.0` in scaneagle.toml")
+    assert cells["aircraft.cd0"][1] == "required"
+    assert cells["sensors.model"][0].startswith("one of ") and "'exact'" in cells["sensors.model"][0]
+    assert cells["sensors.model"][1] == '`"exact"`'
+    generator = (REPO / "docs/hooks/generate.py").read_text()
+    assert "markdown_reference(" in generator and '"configuration.md"' in generator
 
 
 @pytest.mark.parametrize("flag", ["--dry-run", "--quiet"])

@@ -1,6 +1,6 @@
 """The seams: a wind model, a stateful strategy and a sensor model defined outside the package.
 
-The components are the README's "Extending uavwind" example, executed from README.md
+The components are the "Extending uavwind" example, executed from docs/extending.md
 itself, plus two test-only ones defined here (a recorder strategy and a noise sensor); none
 edits a file of the package.  Each test asserts what the component must do in the closed
 loop, with expectations derived here from the component's definition:
@@ -16,7 +16,6 @@ loop, with expectations derived here from the component's definition:
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -24,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import CONFIGS, REPO
+from conftest import CONFIGS, extending_example
 
 import uavwind
 from uavwind import config, guidance, settings, wind
@@ -63,13 +62,10 @@ def _noise(key, state, sample, sigma):
 
 @pytest.fixture(scope="module", autouse=True)
 def components():
-    """Register the README example's components and the test ones; unregister after."""
-    text = (REPO / "README.md").read_text()
-    section = text[text.index("## Extending uavwind"):]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    """Register the docs example's components and the test ones; unregister after."""
     namespace: dict = {"__name__": "readme_extending_example"}
     # dont_inherit: the block runs as its own module would, without this file's __future__ imports.
-    exec(compile(code, "README.md (Extending uavwind)", "exec", dont_inherit=True), namespace)
+    exec(compile(extending_example(), "docs/extending.md", "exec", dont_inherit=True), namespace)
     guidance.register("test-recorder", Recorder())
     guidance.register("test-recorder-turning", Recorder(turn_deg=20.0))
     sensors.register(sensors.SensorModel(

@@ -7,6 +7,8 @@ from __future__ import annotations
 import ast
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -105,7 +107,7 @@ def test_the_module_graph_has_no_cycle():
         visit(m)
 
 
-# The layers of README.md's Layout, in order: a module imports only from its own layer and
+# The layers of docs/layout.md, in order: a module imports only from its own layer and
 # the ones above it (the leaves first, the public faces last).
 LAYERS = (("uavwind.errors", "uavwind.numerics", "uavwind.trig", "uavwind.registry", "uavwind.settings", "uavwind.runtime",
            "uavwind.filenames"),
@@ -339,20 +341,37 @@ def test_a_trajectory_without_a_finite_point_says_so_on_every_panel(monkeypatch,
             "heading_command_deg", "power_hp", "lift_coefficient", "bank_deg"]
     tr = {k: np.full(5, np.nan) for k in keys}
     tr["time_s"] = np.arange(5.0)
-    drawn, close = [], plt.close
-    monkeypatch.setattr(plt, "close", drawn.append)  # keep the figure to look at
+    drawn, figure = [], plots._figure
+    monkeypatch.setattr(plots, "_figure", lambda **kwargs: drawn.append(figure(**kwargs)) or drawn[-1])  # keep it to look at
     plots._trajectory_figure(tr, "a non-finite flight", tmp_path / "t.png")
     (fig,) = drawn
-    try:
-        notes = [[t.get_text() for t in ax.texts] for ax in fig.axes]
-        assert len(notes) == 6 and all(any("non-finite" in n for n in panel) for panel in notes), notes
-    finally:
-        close(fig)
+    notes = [[t.get_text() for t in ax.texts] for ax in fig.axes]
+    assert len(notes) == 6 and all(any("non-finite" in n for n in panel) for panel in notes), notes
 
 
-def test_the_readme_cites_files_of_the_repository_and_the_apis_own_signatures():
-    """What the README cites is in a clone (no ../shared), and the signatures it writes out
-    are the functions' own."""
+def test_drawing_figures_leaves_the_callers_matplotlib_alone(tmp_path):
+    """The figures are drawn outside pyplot: the backend a notebook or script chose is the one
+    it has after uavwind drew (and wrote) a figure, and pyplot holds no figure of uavwind's."""
+    script = f"""
+import matplotlib
+matplotlib.use("svg")
+import matplotlib.pyplot as plt
+import numpy as np
+from uavwind.results import plots
+tr = {{k: np.linspace(0.0, 1.0, 5) for k in {["time_s", "x_ft", "y_ft", "wind_x_fts", "wind_y_fts", "airspeed_fts",
+                                              "airspeed_command_fts", "heading_deg", "heading_command_deg", "power_hp",
+                                              "lift_coefficient", "bank_deg"]!r}}}
+plots._trajectory_figure(tr, "a flight", {str(tmp_path / "t.png")!r})
+print(matplotlib.get_backend(), len(plt.get_fignums()))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=300)
+    assert out.stdout.split() == ["svg", "0"]
+    assert (tmp_path / "t.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_readme_and_docs_cite_files_of_the_repository_and_the_apis_own_signatures():
+    """What the README and the docs' pages cite is in a clone (no ../shared), and the
+    signatures docs/getting-started.md writes out are the functions' own."""
     import inspect
     import re
 
@@ -360,13 +379,51 @@ def test_the_readme_cites_files_of_the_repository_and_the_apis_own_signatures():
 
     from uavwind import api
 
-    text = (REPO / "README.md").read_text()
-    assert "../" not in text
-    cited = set(re.findall(r"`((?:docs|configs|experiments|benchmarks|tests|uavwind)/[\w./-]+\.(?:md|toml|py))`", text))
-    assert "docs/NOTES.md" in cited
+    pages = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md")), *sorted((REPO / "docs/tutorials").glob("*.py"))]
+    assert len(pages) > 10
+    cited = set()
+    for page in pages:
+        text = page.read_text()
+        assert "../shared" not in text, page
+        cited |= set(re.findall(r"`((?:docs|configs|experiments|benchmarks|tests|uavwind)/[\w./-]+\.(?:md|toml|py))`", text))
+    assert {"docs/NOTES.md", "docs/getting-started.md", "experiments/REPORT.md"} <= cited
     assert [c for c in sorted(cited) if not (REPO / c).exists()] == []
+    text = (REPO / "docs/getting-started.md").read_text()
     for fn in (api.sweep, api.simulate):
         params = [(p.name if p.kind is not p.VAR_KEYWORD else f"**{p.name}") for p in inspect.signature(fn).parameters.values()]
         documented = re.search(rf"`{fn.__name__}\(([^`]*)\)`", text).group(1)
         names = [re.sub(r"=.*", "", part.strip()) for part in documented.replace("\n", " ").split(",") if part.strip() != "*"]
         assert names == params, fn.__name__
+
+
+def test_the_python_blocks_of_the_readme_and_docs_name_what_exists():
+    """Every Python block of README.md and docs/*.md parses, and every uavwind module, name
+    and ``uavwind.X`` attribute it uses exists (the blocks that fly sweeps are not run here;
+    docs/extending.md's is, by tests/test_extending.py, and the tutorials by the docs build)."""
+    import ast
+    import importlib
+    import re
+
+    from conftest import REPO
+
+    import uavwind
+
+    blocks = [(page.name, code) for page in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+              for code in re.findall(r"```python\n(.*?)```", page.read_text(), re.S)]
+    assert len(blocks) >= 4
+    missing = []
+    for page, code in blocks:
+        tree = ast.parse(code, page)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "uavwind":
+                module = importlib.import_module(node.module)
+                missing += [f"{page}: {node.module}.{a.name}" for a in node.names
+                            if not hasattr(module, a.name) and importlib.util.find_spec(f"{node.module}.{a.name}") is None]
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.split(".")[0] == "uavwind" and importlib.util.find_spec(a.name) is None:
+                        missing.append(f"{page}: {a.name}")
+            elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "uavwind":
+                if not hasattr(uavwind, node.attr):
+                    missing.append(f"{page}: uavwind.{node.attr}")
+    assert missing == []

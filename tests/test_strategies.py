@@ -3,7 +3,7 @@
 Direct calls: ``strategy(measured, wind_sample, GuidanceContext(aircraft, params, reference))``
 with the default aircraft (configs/scaneagle.toml).  Closed loop: ``uavwind.simulate``.
 
-Expected behaviour comes from NOTES (4.v, 6) and the README's contract of each strategy:
+Expected behaviour comes from NOTES (4.v, 6) and the contract of each strategy in docs/strategies.md:
 every step inside the adjustment box and the speed bounds, ``safeguarded`` never raises
 the projected power I, ``exact`` minimizes I over the box, singular cases give no NaN and
 are flagged.  Expected numbers are derived here, never read from the package's output.
@@ -137,7 +137,7 @@ def random_cases(model, n, seed, max_gradient=0.3):
 
 
 def box(model, v0):
-    """The allowed adjustment box, written out from the README's contract."""
+    """The allowed adjustment box, written out from the contract in docs/strategies.md."""
     ac, gp = model.aircraft, model.guidance
     dv, dpsi = float(gp.dv_max), float(gp.dpsi_max)
     v0 = np.asarray(v0)
@@ -394,7 +394,7 @@ NONFINITE = {
 @pytest.mark.parametrize("name", STEPPING)
 @pytest.mark.parametrize("case", list(NONFINITE))
 def test_nonfinite_wind_keeps_command_and_is_counted(model, name, case):
-    """README: non-finite values never produce a NaN; the update keeps the current command
+    """docs/strategies.md: non-finite values never produce a NaN; the update keeps the current command
     and the event is counted in health.guidance_events."""
     vel, grad, rate = NONFINITE[case]
     measured = state(0.6, 0.4)

@@ -55,10 +55,13 @@ def estimate(config, overrides: Mapping[str, Any] | None = None, *, out=None, re
     nothing is compiled, simulated or written.
 
     Args:
-        config, overrides, **sections: as for ``sweep``.
-        out, resume: with ``resume=True``, the results directory whose finished chunks
-            are not counted (its manifest also measures the throughput).
+        config: as for ``sweep``.
+        overrides: as for ``sweep``.
+        out: with ``resume=True``, the results directory whose finished chunks are not
+            counted (its manifest also measures the throughput).
+        resume: leave out the chunks ``out`` holds.
         devices: as for ``sweep``.
+        **sections: as for ``sweep``.
 
     Returns:
         ``cost.Estimate``: ``flights``, ``trajectory_steps``, ``chunks``, ``seconds``,
@@ -93,7 +96,7 @@ def sweep(
 
     Args:
         config: a TOML path, a nested dict or a ``Config``.
-        overrides, **sections: as for ``simulate``.
+        overrides: as for ``simulate``.
         out: results directory to write (``results.zarr``, ``manifest.json``,
             ``summary.csv``, the sample trajectory and the figures); ``None`` writes nothing.
         overwrite: replace an existing results directory.
@@ -102,13 +105,16 @@ def sweep(
             config.
         backend: "local" (this process, every core) or "dask" (see ``uavwind.montecarlo.backends``).
         scheduler: with ``backend="dask"``, a scheduler address; ``None`` starts a
-            ``LocalCluster`` of ``workers`` single-threaded workers (default one per core).
+            ``LocalCluster`` of ``workers`` single-threaded workers.
+        workers: with ``backend="dask"`` and no ``scheduler``, the local cluster's workers
+            (default one per core).
         progress: "auto" (bar on a terminal, lines otherwise), "bar", "lines" or "quiet".
         devices: shard each chunk over at most this many CPU devices (default: all, one per
             core; more than the process has is refused); the numbers do not depend on it.
         figures: with ``out``, fly the sample trajectory and draw the figures at the end
             (``plots.sweep_figures`` draws them later from disk; the sample flight is written
             only with them).
+        **sections: as for ``simulate``.
 
     Returns:
         ``xarray.Dataset`` with dimensions (strategy, [extra axes], frequency, seed, heading).
@@ -129,12 +135,21 @@ def tune(config, overrides: Mapping[str, Any] | None = None, *, out=None, gains=
     on held-out ones (``montecarlo.tuning``).
 
     Args:
-        config, overrides, **sections: as for ``simulate``; ``config`` a TOML path when
-            ``out`` is given (the tuned config extends it).
+        config: as for ``simulate``; a TOML path when ``out`` is given (the tuned config
+            extends it).
+        overrides: as for ``simulate``.
         out: a new TOML file: the config that flies the tuned gains on the held-out seeds
             (``tuning.tuned_config``), with the scores in its header; written after the fit.
-        gains, train_seeds, test_seeds, test_seed, method, evaluations, step, over_axes,
-            progress: as for ``tuning.tune``.
+        gains: the option keys to fit (default: every numeric option named ``*_gain``).
+        train_seeds: seed indices 0 .. train_seeds - 1 of ``[wind] seed`` to fit on.
+        test_seeds: seed indices of the held-out base seed to score on.
+        test_seed: the held-out base seed (default ``[wind] seed + 1``).
+        method: ``"nelder-mead"`` or ``"gradient"``.
+        evaluations: the most objective evaluations of the fit.
+        step: Nelder-Mead's initial simplex step in each gain [its config units].
+        over_axes: train and score on every value of the config's one ``[sweep]`` axis.
+        progress: as for ``tuning.tune``.
+        **sections: as for ``simulate``.
 
     Returns:
         ``tuning.TuneResult``.
@@ -175,10 +190,12 @@ def optimize(config, overrides: Mapping[str, Any] | None = None, *, out=None, ve
     """Solve the config's ``[optimal] problem`` by direct transcription and IPOPT.
 
     Args:
-        config, overrides, **sections: as for ``simulate``.
+        config: as for ``simulate``.
+        overrides: as for ``simulate``.
         out: a new (or empty) directory for ``optimum.zarr``, ``optimum.json`` and
             ``figures/optimum.png``/``.pdf``; written only when the solve converged.
         verbose: print IPOPT's iterations.
+        **sections: as for ``simulate``.
 
     Returns:
         an ``OptimalResult`` (``converged`` False: IPOPT's status says why; nothing written).

@@ -187,9 +187,9 @@ def setup(devices: int | None = None) -> RuntimeSettings:
         ``RuntimeSettings`` in force.
 
     Raises:
-        ``SetupError`` if JAX started before the first call with another device count or
-        without a flag setup would set, if ``jax_enable_x64`` was turned off since, or if
-        a later call asks for another device count.
+        SetupError: JAX started before the first call with another device count or without
+            a flag setup would set, ``jax_enable_x64`` was turned off since, or a later call
+            asks for another device count.
     """
     global _settings
     with _lock:

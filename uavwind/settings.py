@@ -40,7 +40,7 @@ class Key:
 
     Attributes:
         check: returns ``None`` for an allowed value, else the text of what is allowed.
-        doc: one line for the README's reference table.
+        doc: one line for the configuration reference (docs/configuration.md).
         example: the value shown in that table.
         table: the value may be a TOML table (not a sub-section).
         default: the value a config that omits the key gets; keys without one are required.

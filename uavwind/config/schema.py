@@ -1,5 +1,5 @@
 """The schema: every section and key a config may hold, with what each accepts, its default and
-its documentation (the README's reference table).
+its documentation (the configuration reference of the docs).
 
 ``CORE`` holds the sections every config has; each registered component (``COMPONENTS``: wind
 models, sensor models, strategies) adds its own ``[SECTION.NAME]`` table.  No component is
@@ -388,10 +388,41 @@ def _all_keys_text(sch):
     return "; ".join(f"[{s}] " + ", ".join(keys) for s, keys in sch.items())
 
 
-def markdown_reference() -> str:
-    """The README's table of every section and key."""
-    lines = ["| section | key | meaning | example |", "| --- | --- | --- | --- |"]
+def _cell(text: str) -> str:
+    return str(text).replace("|", "\\|")  # |mu| would end the cell
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, Mapping):
+        bare = lambda k: k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+        return "{" + ", ".join(f"{bare(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    return json.dumps(value)  # numbers, strings, lists and booleans are written alike in TOML
+
+
+def markdown_reference(base: Mapping | None = None) -> str:
+    """The table of every section and key (the docs' configuration reference), as Markdown.
+
+    Args:
+        base: a config's tables (``configs/scaneagle.toml``'s, the defaults of NOTES section 2)
+            whose values are shown for the required keys, which have no default of their own.
+
+    Returns:
+        One row per key: its section, name, doc, what it allows (the text its check gives for
+        a value it refuses), its default and an example.
+    """
+    lines = ["| section | key | meaning | allowed | default | example |", "| --- | --- | --- | --- | --- | --- |"]
+    refused = object()
     for section, keys in schema().items():
+        table = base or {}
+        for part in section.split("."):
+            table = table.get(part, {}) if isinstance(table, Mapping) else {}
         for key, spec in keys.items():
-            lines.append(f"| `[{section}]` | `{key}` | {spec.doc} | `{spec.example}` |")
+            if not spec.required:
+                default = f"`{_cell(_toml_value(spec.default))}`"
+            elif key in table:
+                default = f"required; `{_cell(_toml_value(table[key]))}` in scaneagle.toml"
+            else:
+                default = "required"
+            lines.append(f"| `[{section}]` | `{key}` | {_cell(spec.doc)} | {_cell(spec.check(refused))} | {default} "
+                         f"| `{_cell(spec.example)}` |")
     return "\n".join(lines)

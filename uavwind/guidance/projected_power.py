@@ -84,7 +84,8 @@ def projected_power(delta, airspeed, heading, wind: LevelWind, aircraft: Aircraf
 
     Args:
         delta: (2,) adjustment (dV normalized, dPsi rad).
-        airspeed, heading: measured V0, Psi0.
+        airspeed: measured V0 (normalized).
+        heading: measured Psi0 [rad].
         wind: the in-situ sample (``LevelWind.of(WindSample)``).
         aircraft: the aircraft.
         dt: the update interval Delta t (normalized).

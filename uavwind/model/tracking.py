@@ -118,9 +118,11 @@ def controls(
     """The applied controls and which limits were active.
 
     Args:
-        state, command: current state and the command to track.
+        state: current state.
+        command: the command to track.
         rates: wind rates felt at ``state`` (``dynamics.wind_rates``).
-        aircraft, gains: model parameters.
+        aircraft: the aircraft model.
+        gains: the tracking gains.
         anchor: the controls applied at the anchor time.
         elapsed: normalized time since the anchor; each control may differ from the
             anchor by at most its rate limit times ``elapsed``.

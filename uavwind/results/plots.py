@@ -8,10 +8,10 @@ import textwrap
 from pathlib import Path
 
 import matplotlib
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+import xarray as xr
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-import xarray as xr  # noqa: E402
+from matplotlib.figure import Figure
 
 from uavwind.config.validation import component_names
 from uavwind.errors import ConfigError, OutputError
@@ -20,7 +20,13 @@ from uavwind.results.metrics import nearest
 from uavwind.results.simulation import TRAJECTORY_NPZ
 from uavwind.results.store import open_sweep
 
-matplotlib.use("Agg")
+
+def _figure(**kwargs) -> Figure:
+    """A figure on its own Agg canvas, outside pyplot: drawing one neither changes the caller's
+    backend (a notebook keeps its inline figures) nor needs a display."""
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def check_figure_path(path: str | Path) -> None:
@@ -123,7 +129,7 @@ def trajectory_title(cfg: dict, seed_index: int = 0, swept: dict | None = None) 
 
 def _trajectory_figure(tr, title, path, arrows=12):
     t = tr["time_s"]
-    fig = plt.figure(figsize=(11, 8), constrained_layout=True)
+    fig = _figure(figsize=(11, 8), constrained_layout=True)
     grid = fig.add_gridspec(5, 2, width_ratios=[1.1, 1])
     ax = fig.add_subplot(grid[:, 0])
     ax.plot(tr["x_ft"] / 1000, tr["y_ft"] / 1000, lw=1.2, color="C0", label="ground track")
@@ -171,10 +177,7 @@ def _trajectory_figure(tr, title, path, arrows=12):
             a.tick_params(labelbottom=False)
     a.set_xlabel("time [s]")
     fit_texts(fig)
-    try:
-        fig.savefig(path, dpi=150)
-    finally:
-        plt.close(fig)
+    fig.savefig(path, dpi=150)
     return Path(path)
 
 
@@ -314,8 +317,8 @@ def benefit_plot(ds):
         panels.append(_CAPTURED)
     ylim = mean_limits([stats[m]["mean"].values for m in metrics.MEASURES])  # one range on the benefit panels
     n = int(ds.sizes["seed"])
-    fig, grid = plt.subplots(len(combos), len(panels), figsize=(5.5 * len(panels), 4.2 * len(combos)), squeeze=False,
-                             constrained_layout=True)
+    fig = _figure(figsize=(5.5 * len(panels), 4.2 * len(combos)), constrained_layout=True)
+    grid = fig.subplots(len(combos), len(panels), squeeze=False)
     clipped = False
     for row, combo in zip(grid, combos):
         where = dict(zip(further, combo))
@@ -391,7 +394,8 @@ def benefit_heading_plot(ds):
              for m in metrics.MEASURES}
     ylim = mean_limits([st["mean"].values for st in stats.values()])
     n = int(ds.sizes["seed"])
-    fig, row = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    fig = _figure(figsize=(11, 4.2), constrained_layout=True)
+    row = fig.subplots(1, 2)
     clipped = False
     for ax, measure in zip(row, metrics.MEASURES):
         for i, name in enumerate(names):
@@ -427,7 +431,6 @@ def _save(fig, path_stem):
         p = Path(f"{path_stem}.{ext}")
         fig.savefig(p, dpi=150)
         paths.append(p)
-    plt.close(fig)
     return paths
 
 
@@ -480,7 +483,7 @@ def optimum_figure(result, path_stem) -> list[Path]:
 
     tr = result.trajectory
     t = tr["time_s"]
-    fig = plt.figure(figsize=(12, 7), constrained_layout=True)
+    fig = _figure(figsize=(12, 7), constrained_layout=True)
     grid = fig.add_gridspec(5, 2, width_ratios=[1.3, 1])
     ax = fig.add_subplot(grid[:, 0], projection="3d")
     norm = colors.Normalize(np.min(tr["airspeed_fts"]), np.max(tr["airspeed_fts"]))

@@ -6,7 +6,7 @@ from uavwind.wind.base import WIND_MODELS, WindModel, WindSample, get, register
 from uavwind.wind.composite import sum_of
 from uavwind.wind.linear import LinearWind
 from uavwind.wind.sinusoidal import SinusoidalSpec, SinusoidalWind
-# After the paper's models (the README's key table lists them in this order).
+# After the paper's models (the configuration reference lists them in this order).
 from uavwind.wind.boundary_layer import BoundaryLayerWind  # noqa: I001
 from uavwind.wind.gust import GustSpec, GustWind
 from uavwind.wind.turbulence import TurbulenceField, TurbulenceSpec, standard_turbulence

@@ -84,7 +84,7 @@ class WindModel:
         realize: ``(spec, key) -> params``.
         sample: ``(params, position, time) -> WindSample``.
         normalize: ``(table, scales) -> spec``.
-        keys: the ``[wind.NAME]`` table's keys (``settings.Key``), in README order.
+        keys: the ``[wind.NAME]`` table's keys (``settings.Key``), in the configuration reference's order.
         check: cross-key rules of the table.
         reads: dotted keys of other sections that ``normalize`` and ``check`` read.
         notes: ``(spec, scales) -> [line]``: what a user should know of a normalized spec
