@@ -388,6 +388,9 @@ def test_the_readme_and_docs_cite_files_of_the_repository_and_the_apis_own_signa
         cited |= set(re.findall(r"`((?:docs|configs|experiments|benchmarks|tests|uavwind)/[\w./-]+\.(?:md|toml|py))`", text))
     assert {"docs/NOTES.md", "docs/getting-started.md", "experiments/REPORT.md"} <= cited
     assert [c for c in sorted(cited) if not (REPO / c).exists()] == []
+    # the README's links (the docs' own are checked by their build, mkdocs --strict)
+    links = re.findall(r"\]\(([^)#]+)(?:#[^)]*)?\)", (REPO / "README.md").read_text())
+    assert len(links) > 10 and [link for link in links if not (REPO / link).exists()] == []
     text = (REPO / "docs/getting-started.md").read_text()
     for fn in (api.sweep, api.simulate):
         params = [(p.name if p.kind is not p.VAR_KEYWORD else f"**{p.name}") for p in inspect.signature(fn).parameters.values()]

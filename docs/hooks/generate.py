@@ -12,6 +12,7 @@ import tomllib
 from pathlib import Path
 
 import mkdocs_gen_files
+from mkdocs.exceptions import PluginError
 
 from uavwind.config import CONFIG_DIR, markdown_reference, schema
 
@@ -23,7 +24,7 @@ def _configuration() -> None:
     undocumented = [f"{section}.{key}" for section, keys in schema().items() for key, spec in keys.items()
                     if not spec.doc.strip() or not str(spec.example).strip()]
     if undocumented:
-        raise SystemExit(f"config keys without a doc or an example: {', '.join(undocumented)}")
+        raise PluginError(f"config keys without a doc or an example: {', '.join(undocumented)}")
     count = sum(len(keys) for keys in schema().values())
     with mkdocs_gen_files.open("configuration.md", "a") as page:
         page.write(f"\n## Every key\n\nGenerated from the schema ({count} keys in {len(schema())} sections; "
