@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from conftest import (
     DTYPES,
+    CONFIGS,
     G_FTS2,
     GAMMA_STEP,
     HEADING_STEP,
@@ -88,6 +89,55 @@ def test_tracking_laws_are_exact_without_limits(dtype):
         ]
         # the laws cancel O(1) terms (drag, gravity, wind rates): compare at their scale
         assert_close_scaled(jnp.stack([d.airspeed, d.heading, d.flight_path]), expected, dtype, factor=100)
+
+
+@pytest.mark.parametrize("dtype", DTYPES, ids=["float64", "float32"])
+def test_without_wind_rate_cancellation_the_gust_rates_remain_in_the_response(dtype):
+    """``[tracking] cancel_wind_rates = false``: the law is given no wind rate, so the closed
+    loop's derivatives are the first-order laws plus what Eqs. VdotNormalized, PsidotNormalized
+    and gammadotNormalized make of the wind rate: V' = -K_V (V - V_c) - W_V',
+    Psi' = -K_Psi wrap(Psi - Psi_c) - W_Psi' / (V cos gamma), gamma' = -K_gamma (gamma - gamma_c)
+    + W_gamma' / V.  With it (the default), the laws alone."""
+    from uavwind.model.closed_loop import Loop, vector_field
+
+    rng = np.random.default_rng(22)
+    a = loose_aircraft(dtype=dtype)
+    anchor = Controls(*(jnp.zeros((), dtype) for _ in range(3)))
+    for _ in range(16):
+        state, command, gains = _random_case(rng, dtype)
+        params = random_linear_wind(rng, dtype, scale=0.2)
+        field = lambda r, t, params=params: wind.get("linear").sample(params, r, t)
+        t = jnp.asarray(rng.uniform(0, 10), dtype)
+        rates = wind_rates(state, field(state.position, t))
+        f = lambda x: float(x)
+        laws = np.array([-f(gains.k_v) * (f(state.airspeed) - f(command.airspeed)),
+                         -f(gains.k_psi) * _wrap_ref(f(state.heading) - f(command.heading)),
+                         -f(gains.k_gamma) * (f(state.flight_path) - f(command.flight_path))])
+        felt = np.array([-f(rates.along), -f(rates.heading) / (f(state.airspeed) * math.cos(f(state.flight_path))),
+                         f(rates.flight_path) / f(state.airspeed)])
+        assert np.abs(felt).max() > 1e-3  # the field's rates are felt
+        for cancel, expected in ((True, laws), (False, laws + felt)):
+            loop = Loop(a, gains, field, "3d", False, cancel_wind_rates=cancel)
+            (d, _), (_, flags, _) = vector_field(loop, command, (state, None), t, anchor, jnp.asarray(1.0, dtype))
+            assert not bool(jnp.any(flags.bound)) and not bool(jnp.any(flags.rate))
+            assert_close_scaled(jnp.stack([d.airspeed, d.heading, d.flight_path]), expected, dtype, factor=100)
+
+
+def test_wind_rate_cancellation_is_a_static_choice_and_changes_nothing_in_steady_uniform_wind():
+    """In a steady uniform wind every rate is zero: both laws fly the same flight, bit for bit;
+    the default is the paper's cancellation; an axis over the key is refused (static)."""
+    base = {"wind.model": "uniform", "simulation.duration_s": 40.0, "guidance.strategy": "airspeed+heading"}
+    on = simulate_cached("scaneagle.toml", base)
+    off = simulate_cached("scaneagle.toml", {**base, "tracking.cancel_wind_rates": False})
+    assert on.to_dict()["final_state"] == off.to_dict()["final_state"] and on.mean_power == off.mean_power
+    assert on.config["tracking"]["cancel_wind_rates"] is True
+    from uavwind import config
+    from uavwind.errors import ConfigError
+    from uavwind.montecarlo import grid
+
+    axis = {"sweep.axes": {"tracking.cancel_wind_rates": [True, False]}}
+    with pytest.raises(ConfigError, match="run one sweep per value"):
+        grid.plan(config.load(str(CONFIGS / "quick.toml"), axis))
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=["float64", "float32"])

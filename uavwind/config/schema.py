@@ -222,6 +222,10 @@ CORE: dict[str, dict[str, Key]] = {
         "k_v": number("airspeed tracking gain K_V, per normalized time (multiply 1/s by V_n/g)", 0, lo_open=True, example="2.0"),
         "k_psi": number("heading tracking gain K_Psi, per normalized time", 0, lo_open=True, example="2.0"),
         "k_gamma": number("flight-path tracking gain K_gamma, per normalized time", 0, lo_open=True, example="2.0"),
+        "cancel_wind_rates": boolean("the tracking law cancels the true wind rates W_V', W_Psi', W_gamma' (the paper's "
+                                     "feedback linearization: the inner loop knows them exactly, whatever the sensors); "
+                                     "false: an autopilot without wind feedforward, which feeds back only its "
+                                     "tracking errors", example="true", default=True),
     },
     "guidance": {
         "strategy": choice("guidance strategy", _strategies, example='"reference"'),

@@ -52,6 +52,11 @@ class Loop(NamedTuple):
         wind: ``(position, time) -> WindSample``, the field the loop flies in.
         flight: the flight model, ``"3d"`` or ``"level"`` (``dynamics``).
         unpowered: the aircraft has no power authority (``tracking``).
+        cancel_wind_rates: the tracking law is given the true wind rates W_V', W_Psi', W_gamma'
+            and cancels them (the paper's feedback linearization, Eqs. P_control to
+            CL_control); False: it is given zero, an autopilot without wind feedforward whose
+            only defence against a gust is its feedback on the tracking errors.  The
+            dynamics always feel the true rates.
     """
 
     aircraft: Aircraft
@@ -59,6 +64,7 @@ class Loop(NamedTuple):
     wind: Callable[[Any, Any], WindSample]
     flight: str = "3d"
     unpowered: bool = False
+    cancel_wind_rates: bool = True
 
 
 def vector_field(loop: Loop, command: Command, y, t, anchor: Controls, elapsed):
@@ -68,7 +74,8 @@ def vector_field(loop: Loop, command: Command, y, t, anchor: Controls, elapsed):
     wind = loop.wind(flight.position, t)
     angles = attitude(flight.heading, flight.flight_path)  # evaluated once per stage
     rates = wind_rates(flight, wind, angles)
-    applied, flags = tracking.controls(flight, command, rates, loop.aircraft, loop.gains, anchor, elapsed, level,
+    known = rates if loop.cancel_wind_rates else jax.tree_util.tree_map(jnp.zeros_like, rates)
+    applied, flags = tracking.controls(flight, command, known, loop.aircraft, loop.gains, anchor, elapsed, level,
                                        loop.unpowered, angles)
     v = flight.airspeed
     work_rate = Work(

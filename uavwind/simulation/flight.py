@@ -91,6 +91,8 @@ class Components(NamedTuple):
         flight: the flight model, ``"3d"`` or ``"level"`` (``dynamics``; ``[simulation] flight``).
         unpowered: the aircraft has no power authority (power_min = power_max): the tracking
             law's flight-path channel also tracks the airspeed (``tracking``).
+        cancel_wind_rates: the tracking law cancels the true wind rates (``[tracking]
+            cancel_wind_rates``; ``closed_loop.Loop``).
     """
 
     wind_model: WindModel
@@ -98,6 +100,7 @@ class Components(NamedTuple):
     sensors: SensorModel
     flight: str = "3d"
     unpowered: bool = False
+    cancel_wind_rates: bool = True
 
 
 class Health(NamedTuple):
@@ -200,7 +203,7 @@ def reference_command(model: Model) -> Command:
 def _loop(model: Model, components: Components) -> Loop:
     """The closed loop of a flight, in its true (realized) wind field."""
     return Loop(model.aircraft, model.gains, lambda r, t: components.wind_model.sample(model.wind, r, t),
-                components.flight, components.unpowered)
+                components.flight, components.unpowered, components.cancel_wind_rates)
 
 
 def strategy_options(model: Model, strategy: Strategy):

@@ -190,7 +190,7 @@ def normalize(cfg: Config) -> Problem:
         samples_per_update=_samples_per_update(cfg, sensor_model, strategies),
     )
     components = Components(wind_model, strategies[gd["strategy"]], sensor_model, sim["flight"],
-                            unpowered=unpowered(a))
+                            unpowered=unpowered(a), cancel_wind_rates=bool(trk["cancel_wind_rates"]))
     return Problem(model, schedule, components, dtype, scales, int(cfg["wind"]["seed"]), cfg, strategies)
 
 
