@@ -66,29 +66,38 @@ def _random_case(rng, dtype):
     return state, command, gains
 
 
+def _law_cases(seed, n, dtype):
+    """n random (state, command, gains, linear field, time) within the loose aircraft's limits."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        state, command, gains = _random_case(rng, dtype)
+        params = random_linear_wind(rng, dtype, scale=0.2)
+        field = lambda r, t, params=params: wind.get("linear").sample(params, r, t)
+        yield state, command, gains, field, jnp.asarray(rng.uniform(0, 10), dtype)
+
+
+def _first_order_laws(state, command, gains):
+    """-K_V (V - V_c), -K_Psi wrap(Psi - Psi_c), -K_gamma (gamma - gamma_c), in float64."""
+    f = float
+    return np.array([-f(gains.k_v) * (f(state.airspeed) - f(command.airspeed)),
+                     -f(gains.k_psi) * _wrap_ref(f(state.heading) - f(command.heading)),
+                     -f(gains.k_gamma) * (f(state.flight_path) - f(command.flight_path))])
+
+
 @pytest.mark.parametrize("dtype", DTYPES, ids=["float64", "float32"])
 def test_tracking_laws_are_exact_without_limits(dtype):
     """V' = -K_V (V - V_c), Psi' = -K_Psi wrap(Psi - Psi_c), gamma' = -K_gamma (gamma - gamma_c)."""
-    rng = np.random.default_rng(21)
     a = loose_aircraft(dtype=dtype)
     anchor = Controls(*(jnp.zeros((), dtype) for _ in range(3)))
-    for _ in range(32):
-        state, command, gains = _random_case(rng, dtype)
-        params = random_linear_wind(rng, dtype, scale=0.2)
-        w = wind.get("linear").sample(params, state.position, jnp.asarray(rng.uniform(0, 10), dtype))
+    for state, command, gains, field, t in _law_cases(21, 32, dtype):
+        w = field(state.position, t)
         rates = wind_rates(state, w)
         applied, flags = controls(state, command, rates, a, gains, anchor, jnp.asarray(1.0, dtype))
         assert not bool(jnp.any(flags.bound)) and not bool(jnp.any(flags.rate))
         d = derivatives(state, applied, w, rates, a)
-        f = lambda x: float(x)
-        psi_err = _wrap_ref(f(state.heading) - f(command.heading))
-        expected = [
-            -f(gains.k_v) * (f(state.airspeed) - f(command.airspeed)),
-            -f(gains.k_psi) * psi_err,
-            -f(gains.k_gamma) * (f(state.flight_path) - f(command.flight_path)),
-        ]
         # the laws cancel O(1) terms (drag, gravity, wind rates): compare at their scale
-        assert_close_scaled(jnp.stack([d.airspeed, d.heading, d.flight_path]), expected, dtype, factor=100)
+        assert_close_scaled(jnp.stack([d.airspeed, d.heading, d.flight_path]), _first_order_laws(state, command, gains),
+                            dtype, factor=100)
 
 
 @pytest.mark.parametrize("dtype", DTYPES, ids=["float64", "float32"])
@@ -100,19 +109,12 @@ def test_without_wind_rate_cancellation_the_gust_rates_remain_in_the_response(dt
     + W_gamma' / V.  With it (the default), the laws alone."""
     from uavwind.model.closed_loop import Loop, vector_field
 
-    rng = np.random.default_rng(22)
     a = loose_aircraft(dtype=dtype)
     anchor = Controls(*(jnp.zeros((), dtype) for _ in range(3)))
-    for _ in range(16):
-        state, command, gains = _random_case(rng, dtype)
-        params = random_linear_wind(rng, dtype, scale=0.2)
-        field = lambda r, t, params=params: wind.get("linear").sample(params, r, t)
-        t = jnp.asarray(rng.uniform(0, 10), dtype)
+    for state, command, gains, field, t in _law_cases(22, 16, dtype):
         rates = wind_rates(state, field(state.position, t))
-        f = lambda x: float(x)
-        laws = np.array([-f(gains.k_v) * (f(state.airspeed) - f(command.airspeed)),
-                         -f(gains.k_psi) * _wrap_ref(f(state.heading) - f(command.heading)),
-                         -f(gains.k_gamma) * (f(state.flight_path) - f(command.flight_path))])
+        f = float
+        laws = _first_order_laws(state, command, gains)
         felt = np.array([-f(rates.along), -f(rates.heading) / (f(state.airspeed) * math.cos(f(state.flight_path))),
                          f(rates.flight_path) / f(state.airspeed)])
         assert np.abs(felt).max() > 1e-3  # the field's rates are felt
