@@ -107,6 +107,18 @@ RETUNE_FILTER = NEXT_LEVELS["tuned_wind_only"]
 NEXT_CASE_RETUNE = "retune_gust_soaring"
 RETUNE_TRAIN = {**GUST_RATES, **FIRST_FIT, **RETUNE_FILTER, "wind.turbulence.intensity": "moderate", "sweep.axes": {},
                 "guidance.strategy": "gust_soaring", "simulation.duration_s": 120.0}
+# The inner loop's knowledge: the tracking laws cancel the true wind rates whatever the sensors
+# (the paper's feedback linearization), so "perfect" and "estimated" above differ only in what
+# the strategy knows.  The same moderate case with `[tracking] cancel_wind_rates = false` (an
+# autopilot without wind feedforward), at the perfect, default and chosen filter levels; with
+# the first fit's gains and with gains refitted for that inner loop (perfect information, as
+# the first fit, training base seed 0, scored on the case's base seed 1).
+NO_FEEDFORWARD = {"tracking.cancel_wind_rates": False}
+INNER_CASE = "turbulence_moderate_no_feedforward"
+INNER_LEVELS = {"perfect": {}, "default": LEVELS["default"], "tuned_wind_only": NEXT_LEVELS["tuned_wind_only"]}
+INNER_REFIT = "refit_no_feedforward"
+REFIT_TRAIN = {**GUST_RATES, **FIRST_FIT, **NO_FEEDFORWARD, "wind.turbulence.intensity": "moderate", "sweep.axes": {},
+               "guidance.strategy": "gust_soaring", "simulation.duration_s": 120.0}
 ERRORS = {"wind_error_horizontal_rms_fts": "horizontal wind [ft/s]", "wind_error_vertical_rms_fts": "vertical wind [ft/s]",
           "gradient_error_rms_per_s": "gradient [1/s]", "gradient_rms_per_s": "true gradient [1/s]",
           "wind_rate_error_rms_fts2": "rate [ft/s^2]", "wind_rate_rms_fts2": "true rate [ft/s^2]",
@@ -352,7 +364,69 @@ def section(out: Path) -> list[str]:
     lines += reading_lines(out) + target_lines(out)
     for name, _, _, what in CASES:
         lines += case_lines(out, name, what)
-    return lines + study_lines(out) + [x for case in NEXT_CASES for x in next_lines(out, case)]
+    return (lines + study_lines(out) + [x for case in NEXT_CASES for x in next_lines(out, case)]
+            + inner_loop_lines(out))
+
+
+def _paired_reference(cancelled, ignored) -> tuple[float, float, int]:
+    """The no-feedforward reference's saving over the paper's reference, energy-corrected [%]:
+    mean and 1.96 standard errors over the flights (the same seeds and headings), and n."""
+    var = "energy_corrected_power"
+    a, b = (ds[var].sel(strategy="reference").stack(flight=("seed", "heading")) for ds in (cancelled, ignored))
+    x = np.asarray(100 * (a - b) / a).ravel()
+    x = x[np.isfinite(x)]
+    return float(x.mean()), float(1.96 * x.std(ddof=1) / np.sqrt(len(x))), len(x)
+
+
+def inner_loop_lines(out: Path) -> list[str]:
+    """The inner loop's knowledge: the moderate case without wind feedforward."""
+    sweeps = {(gains, lv): out / INNER_CASE / f"{gains}_{lv}" for gains in ("first_fit", "refit") for lv in INNER_LEVELS}
+    done = {k: d for k, d in sweeps.items() if (d / "summary.csv").exists()}
+    lines = ["### The inner loop's knowledge", ""]
+    if not done:
+        return lines + ["Not computed yet.", ""]
+    lines += ["The sensor model is what the strategy sees; below it the tracking laws cancel the true wind rates "
+              "W_V', W_Psi', W_gamma' whatever the sensors (the paper's feedback linearization).  The moderate case again "
+              "(the same seeds, headings and strategies) with `[tracking] cancel_wind_rates = false`, an autopilot "
+              "without wind feedforward: first with the first fit's gust-soaring gains, then with gains refitted for "
+              "this inner loop (`uavwind tune`, perfect information, training base seed 0).  Energy-corrected benefit "
+              "against the reference flown with the same inner loop [%], mean [95 % interval]:", ""]
+    paper = out / "turbulence_moderate" / "perfect"
+    if (paper / "summary.csv").exists() and ("first_fit", "perfect") in done:
+        m, h, n = _paired_reference(uavwind.open_sweep(paper), uavwind.open_sweep(done[("first_fit", "perfect")]))
+        lines += [f"- The reference without feedforward against the paper's reference (both with perfect information, "
+                  f"{n} flights paired): **{m:+.2f} % [{m - h:+.2f}, {m + h:+.2f}]** energy-corrected.  Holding the "
+                  f"commands exactly against the gusts' rates costs that much; it is the baseline every benefit in the "
+                  f"sections above is measured from.", ""]
+    cols = [k for k in sweeps if k in done]
+    lines += ["| strategy | " + " | ".join(f"{g}, {lv}" for g, lv in cols) + " |", "| --- |" + " --- |" * len(cols)]
+    tables = {k: _benefits(uavwind.open_sweep(done[k])) for k in cols}
+    first = tables[cols[0]]
+    for i, row in first.iterrows():
+        cells = [f"{t.iloc[i]['mean']:+.3f} [{t.iloc[i]['mean'] - t.iloc[i]['half']:+.3f}, {t.iloc[i]['mean'] + t.iloc[i]['half']:+.3f}]"
+                 for t in tables.values()]
+        lines.append(f"| {row['strategy']} | " + " | ".join(cells) + " |")
+    fit = out / INNER_CASE / INNER_REFIT / "tune.json"
+    if fit.exists():
+        r = json.loads(fit.read_text())
+        gains = ", ".join(f"{k.rsplit('.', 1)[-1]} {v:+.3g}" for k, v in r["gains"].items())
+        lines += ["", f"Refitted gains: {gains} ({r.get('method', '')}, {r.get('evaluations', '')} evaluations)."]
+    kept = []
+    for gains in ("first_fit", "refit"):
+        if (gains, "perfect") not in done:
+            continue
+        p = tables.get((gains, "perfect"))
+        row = p[p["strategy"] == "gust_soaring"].iloc[0]
+        for lv in ("default", "tuned_wind_only"):
+            if (gains, lv) in tables:
+                t = tables[(gains, lv)]
+                got = float(t[t["strategy"] == "gust_soaring"]["mean"].iloc[0])
+                sig = row["mean"] - row["half"] > 0
+                kept.append(f"{gains} gains, {lv} filter: {got:+.2f} of {row['mean']:+.2f} %"
+                            + (f" ({100 * got / row['mean']:.0f} % kept)" if sig else " (perfect not significantly positive)"))
+    if kept:
+        lines += ["", "Gust soaring without feedforward: " + "; ".join(kept) + "."]
+    return lines + [""]
 
 
 def main(argv=None):
@@ -390,6 +464,22 @@ def main(argv=None):
         score = {k: v for k, v in TURBULENCE.items() if not k.startswith("guidance.gust_soaring.") and k != "wind.seed"}
         run(str(retuned / "tuned.toml"), out / "turbulence_moderate" / "retuned", args.resume,
             {**score, **RETUNE_FILTER, "wind.turbulence.intensity": "moderate"})
+    if not args.from_results and (not args.only or INNER_CASE in args.only):
+        moderate = {**TURBULENCE, "wind.turbulence.intensity": "moderate", **NO_FEEDFORWARD}
+        for level, sets in INNER_LEVELS.items():
+            print(f"{INNER_CASE} first_fit_{level}", flush=True)
+            run("turbulence.toml", out / INNER_CASE / f"first_fit_{level}", args.resume, {**moderate, **sets})
+        refit = out / INNER_CASE / INNER_REFIT
+        if not (args.resume and (refit / "tuned.toml").exists()):
+            refit.mkdir(parents=True, exist_ok=True)
+            progress = lambda k, best: print(f"refit: evaluation {k}, best {best:.6g}", flush=True) if k % 10 == 0 else None  # noqa: E731
+            result = uavwind.tune(str(HERE.parent / "configs" / "turbulence.toml"), REFIT_TRAIN, out=refit / "tuned.toml",
+                                  progress=progress, evaluations=60)
+            (refit / "tune.json").write_text(json.dumps(result.to_dict(), indent=2))
+        score = {k: v for k, v in moderate.items() if not k.startswith("guidance.gust_soaring.") and k != "wind.seed"}
+        for level, sets in INNER_LEVELS.items():
+            print(f"{INNER_CASE} refit_{level}", flush=True)
+            run(str(refit / "tuned.toml"), out / INNER_CASE / f"refit_{level}", args.resume, {**score, **sets})
     for name, config, overrides in STUDIES:
         if args.only and name not in args.only or args.from_results:
             continue

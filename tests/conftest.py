@@ -106,8 +106,9 @@ def run_cached(strategy, config: str, overrides: dict | None = None, record: boo
 
 # pytest-xdist hands whole modules to its workers in collection order: the longest first
 # (measured, benchmarks/README.md), so that the two workers finish together.
-LONGEST_FIRST = ("test_turbulence", "test_sweep", "test_strategies", "test_horizon", "test_optimal", "test_store",
-                 "test_dask")
+LONGEST_FIRST = ("test_optimal", "test_tuning", "test_sweep", "test_horizon", "test_store", "test_turbulence", "test_dask",
+                 "test_strategies", "test_runtime", "test_estimation", "test_three_d", "test_extending",
+                 "test_numpy_baseline")
 
 
 def pytest_collection_modifyitems(items):
