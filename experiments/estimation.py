@@ -429,6 +429,23 @@ def inner_loop_lines(out: Path) -> list[str]:
     return lines + [""]
 
 
+def _fit(train: dict, out: Path, resume: bool) -> None:
+    """Gust soaring's gains fitted by `uavwind tune` on ``train`` (Nelder-Mead from its gains, 60
+    evaluations, training base seed 0), written to ``out``/tuned.toml and tune.json."""
+    if resume and (out / "tuned.toml").exists():
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    progress = lambda k, best: print(f"{out.name}: evaluation {k}, best {best:.6g}", flush=True) if k % 10 == 0 else None  # noqa: E731
+    result = uavwind.tune(str(HERE.parent / "configs" / "turbulence.toml"), train, out=out / "tuned.toml",
+                          progress=progress, evaluations=60)
+    (out / "tune.json").write_text(json.dumps(result.to_dict(), indent=2))
+
+
+def _score(overrides: dict) -> dict:
+    """A case's overrides less the gains and the seed: the tuned config's own (held-out seed)."""
+    return {k: v for k, v in overrides.items() if not k.startswith("guidance.gust_soaring.") and k != "wind.seed"}
+
+
 def main(argv=None):
     ap = parser(__doc__, "estimation")
     ap.add_argument("--only", action="append", help="run only this case (repeatable)")
@@ -455,13 +472,8 @@ def main(argv=None):
             run(config, out / name / level, args.resume, {**overrides, **sets})
     retuned = out / NEXT_CASE_RETUNE
     if not args.from_results and (not args.only or "turbulence_moderate_retuned" in args.only):
-        if not (args.resume and (retuned / "tuned.toml").exists()):
-            retuned.mkdir(parents=True, exist_ok=True)
-            progress = lambda k, best: print(f"retune: evaluation {k}, best {best:.6g}", flush=True) if k % 10 == 0 else None  # noqa: E731
-            result = uavwind.tune(str(HERE.parent / "configs" / "turbulence.toml"), RETUNE_TRAIN, out=retuned / "tuned.toml",
-                                  progress=progress, evaluations=60)
-            (retuned / "tune.json").write_text(json.dumps(result.to_dict(), indent=2))
-        score = {k: v for k, v in TURBULENCE.items() if not k.startswith("guidance.gust_soaring.") and k != "wind.seed"}
+        _fit(RETUNE_TRAIN, retuned, args.resume)
+        score = _score(TURBULENCE)
         run(str(retuned / "tuned.toml"), out / "turbulence_moderate" / "retuned", args.resume,
             {**score, **RETUNE_FILTER, "wind.turbulence.intensity": "moderate"})
     if not args.from_results and (not args.only or INNER_CASE in args.only):
@@ -470,13 +482,8 @@ def main(argv=None):
             print(f"{INNER_CASE} first_fit_{level}", flush=True)
             run("turbulence.toml", out / INNER_CASE / f"first_fit_{level}", args.resume, {**moderate, **sets})
         refit = out / INNER_CASE / INNER_REFIT
-        if not (args.resume and (refit / "tuned.toml").exists()):
-            refit.mkdir(parents=True, exist_ok=True)
-            progress = lambda k, best: print(f"refit: evaluation {k}, best {best:.6g}", flush=True) if k % 10 == 0 else None  # noqa: E731
-            result = uavwind.tune(str(HERE.parent / "configs" / "turbulence.toml"), REFIT_TRAIN, out=refit / "tuned.toml",
-                                  progress=progress, evaluations=60)
-            (refit / "tune.json").write_text(json.dumps(result.to_dict(), indent=2))
-        score = {k: v for k, v in moderate.items() if not k.startswith("guidance.gust_soaring.") and k != "wind.seed"}
+        _fit(REFIT_TRAIN, refit, args.resume)
+        score = _score(moderate)
         for level, sets in INNER_LEVELS.items():
             print(f"{INNER_CASE} refit_{level}", flush=True)
             run(str(refit / "tuned.toml"), out / INNER_CASE / f"refit_{level}", args.resume, {**score, **sets})
