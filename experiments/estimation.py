@@ -310,6 +310,26 @@ def _mean(out: Path, case: str, level: str, strategy: str, value=None) -> float:
     return float(row["mean"].iloc[0]) if len(row) else float("nan")
 
 
+def _inner_loop_reading(out: Path) -> list[str]:
+    """The bullet of the inner loop's knowledge (empty until its sweeps are there)."""
+    paper, nf = out / "turbulence_moderate" / "perfect", out / INNER_CASE / "first_fit_perfect"
+    if not ((paper / "summary.csv").exists() and (nf / "summary.csv").exists()):
+        return []
+    m, h, _ = _paired_reference(uavwind.open_sweep(paper), uavwind.open_sweep(nf))
+    b = {k: _mean(out, INNER_CASE, k, "gust_soaring") for k in ("first_fit_perfect", "refit_perfect", "refit_default",
+                                                                "refit_tuned_wind_only")}
+    return [f"- **The inner loop knows what the sensors do not.** The tracking laws cancel the true wind rates whatever "
+            f"the sensors (the paper's feedback linearization), and that costs energy: in the moderate case a reference "
+            f"flown by an autopilot without wind feedforward (`[tracking] cancel_wind_rates = false`) needs "
+            f"{m:.2f} % [{m - h:.2f}, {m + h:.2f}] less energy-corrected power than the paper's reference, on the same "
+            f"seeds and headings (see \"The inner loop's knowledge\").  Gust soaring's perfect-information "
+            f"{_mean(out, 'turbulence_moderate', 'perfect', 'gust_soaring'):+.2f} % is measured from the paper's "
+            f"reference; against the reference of its own inner loop, without feedforward, the first fit's gains give "
+            f"{b['first_fit_perfect']:+.2f} % and gains refitted for it {b['refit_perfect']:+.2f} % with perfect "
+            f"information, {b['refit_default']:+.2f} % with the default filter and {b['refit_tuned_wind_only']:+.2f} % "
+            "with the study's filter and the wind alone."]
+
+
 def reading_lines(out: Path) -> list[str]:
     """What the tables say, with their numbers."""
     m = lambda *a: _mean(out, *a)  # noqa: E731
@@ -351,6 +371,7 @@ def reading_lines(out: Path) -> list[str]:
             f"{m('shear_layer', 'perfect', 'dynamic_soaring', 0.1):+.2f} at 0.1 and "
             f"{m('shear_layer', 'layer_model', 'dynamic_soaring', 0.2):+.2f} of "
             f"{m('shear_layer', 'perfect', 'dynamic_soaring', 0.2):+.2f} at 0.2.",
+            *_inner_loop_reading(out),
             "- Code: each sweep's manifest records the code hash it ran with.  The perfect-information sweeps fly exact "
             "sensors, whose program is the one before the measurement stage bit for bit; the estimated sweeps began "
             "after the review fix of the first sample (febc3c5); the `gradient` key added for the layer model changes "
@@ -378,6 +399,12 @@ def _paired_reference(cancelled, ignored) -> tuple[float, float, int]:
     return float(x.mean()), float(1.96 * x.std(ddof=1) / np.sqrt(len(x))), len(x)
 
 
+def _power_limits(ds) -> tuple[float, float]:
+    """The reference's fraction of time with the power at a bound and at its rate limit."""
+    ref = {k: ds[k].sel(strategy="reference", control="power") for k in ("bound_fraction", "rate_fraction")}
+    return float(ref["bound_fraction"].mean()), float(ref["rate_fraction"].mean())
+
+
 def inner_loop_lines(out: Path) -> list[str]:
     """The inner loop's knowledge: the moderate case without wind feedforward."""
     sweeps = {(gains, lv): out / INNER_CASE / f"{gains}_{lv}" for gains in ("first_fit", "refit") for lv in INNER_LEVELS}
@@ -394,10 +421,15 @@ def inner_loop_lines(out: Path) -> list[str]:
     paper = out / "turbulence_moderate" / "perfect"
     if (paper / "summary.csv").exists() and ("first_fit", "perfect") in done:
         m, h, n = _paired_reference(uavwind.open_sweep(paper), uavwind.open_sweep(done[("first_fit", "perfect")]))
+        limits = {name: _power_limits(uavwind.open_sweep(path)) for name, path in
+                  (("paper", paper), ("none", done[("first_fit", "perfect")]))}
         lines += [f"- The reference without feedforward against the paper's reference (both with perfect information, "
                   f"{n} flights paired): **{m:+.2f} % [{m - h:+.2f}, {m + h:+.2f}]** energy-corrected.  Holding the "
                   f"commands exactly against the gusts' rates costs that much; it is the baseline every benefit in the "
-                  f"sections above is measured from.", ""]
+                  f"sections above is measured from.  Why: cancelling W_V' drives the power into its bounds "
+                  f"[P_min, P_max] {100 * limits['paper'][0]:.1f} % of the time and into its rate limit "
+                  f"{100 * limits['paper'][1]:.1f} % (without feedforward: {100 * limits['none'][0]:.1f} % and "
+                  f"{100 * limits['none'][1]:.1f} %), so the power the law asks for is not the power flown.", ""]
     cols = [k for k in sweeps if k in done]
     lines += ["| strategy | " + " | ".join(f"{g}, {lv}" for g, lv in cols) + " |", "| --- |" + " --- |" * len(cols)]
     tables = {k: _benefits(uavwind.open_sweep(done[k])) for k in cols}
