@@ -148,6 +148,11 @@ def _benefits(ds) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _interval(row) -> str:
+    """A ``_benefits`` row as "mean [low, high]"."""
+    return f"{row['mean']:+.3f} [{row['mean'] - row['half']:+.3f}, {row['mean'] + row['half']:+.3f}]"
+
+
 def _errors(ds) -> dict:
     """Mean over every flight of each estimation error (the autopilot's outputs)."""
     return {k: float(ds[k].mean()) for k in ERRORS if k in ds}
@@ -172,7 +177,7 @@ def case_lines(out: Path, name: str, what: str) -> list[str]:
         cells = []
         for level in LEVELS:
             r = tables[level].iloc[i]
-            cells.append(f"{r['mean']:+.3f} [{r['mean'] - r['half']:+.3f}, {r['mean'] + r['half']:+.3f}]")
+            cells.append(_interval(r))
         significant = row["mean"] - row["half"] > 0
         kept = [f"{100 * tables[lv].iloc[i]['mean'] / row['mean']:.0f} %" if significant else "n/a"
                 for lv in ("default", "doubled")]
@@ -227,11 +232,9 @@ def next_lines(out: Path, case: str) -> list[str]:
     lines = [f"### The next designs, {case}", "", f"The case's seeds and headings with {what}, mean [95 % interval]:", "",
              "| strategy | value | perfect | " + " | ".join(done) + " |", "| --- | --- | --- |" + " --- |" * len(done)]
     for i, row in base.iterrows():
-        cells = [f"{t.iloc[i]['mean']:+.3f} [{t.iloc[i]['mean'] - t.iloc[i]['half']:+.3f}, "
-                 f"{t.iloc[i]['mean'] + t.iloc[i]['half']:+.3f}]" for t in tables.values()]
+        cells = [_interval(t.iloc[i]) for t in tables.values()]
         value = "" if row["value"] is None else f"{row['value']:g}"
-        lines.append(f"| {row['strategy']} | {value} | {row['mean']:+.3f} [{row['mean'] - row['half']:+.3f}, "
-                     f"{row['mean'] + row['half']:+.3f}] | " + " | ".join(cells) + " |")
+        lines.append(f"| {row['strategy']} | {value} | {_interval(row)} | " + " | ".join(cells) + " |")
     lines += ["", "| design | " + " | ".join(ERRORS.values()) + " |", "| --- |" + " --- |" * len(ERRORS)]
     for lv, e in errs.items():
         lines.append(f"| {lv} | " + " | ".join(f"{e.get(k, np.nan):.4g}" for k in ERRORS) + " |")
@@ -435,8 +438,7 @@ def inner_loop_lines(out: Path) -> list[str]:
     tables = {k: _benefits(uavwind.open_sweep(done[k])) for k in cols}
     first = tables[cols[0]]
     for i, row in first.iterrows():
-        cells = [f"{t.iloc[i]['mean']:+.3f} [{t.iloc[i]['mean'] - t.iloc[i]['half']:+.3f}, {t.iloc[i]['mean'] + t.iloc[i]['half']:+.3f}]"
-                 for t in tables.values()]
+        cells = [_interval(t.iloc[i]) for t in tables.values()]
         lines.append(f"| {row['strategy']} | " + " | ".join(cells) + " |")
     fit = out / INNER_CASE / INNER_REFIT / "tune.json"
     if fit.exists():

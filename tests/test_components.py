@@ -63,7 +63,7 @@ N_POINTS = 64
 EPS64 = float(np.finfo(np.float64).eps)
 
 
-def _readme_extension():
+def _docs_extension():
     """Run docs/extending.md's example (as tests/test_extending.py's fixture does)
     and take back what it registered: ``({"wind": {name: model}, "sensors": {...}}, error)``.
 
@@ -76,8 +76,8 @@ def _readme_extension():
     error = None
     try:
         exec(compile(extending_example(), "docs/extending.md", "exec", dont_inherit=True),  # noqa: S102 -- the docs' own code
-             {"__name__": "readme_extending_example"})
-    except Exception as e:  # noqa: BLE001 -- reported by test_the_readme_extension_is_checked
+             {"__name__": "docs_extending_example"})
+    except Exception as e:  # noqa: BLE001 -- reported by test_the_docs_extension_is_checked
         error = f"{type(e).__name__}: {e}"
     added = {kind: {n: r.get(n) for n in r.names() if n not in before[kind]} for kind, r in registries.items()}
     for kind, r in registries.items():
@@ -88,7 +88,7 @@ def _readme_extension():
     return {kind: added[kind] for kind in ("wind", "sensors")}, error
 
 
-EXTENSION, EXTENSION_ERROR = _readme_extension()
+EXTENSION, EXTENSION_ERROR = _docs_extension()
 WIND_NAMES = sorted({*wind.WIND_MODELS.names(), *EXTENSION["wind"]})
 SENSOR_NAMES = sorted({*sensors.SENSORS.names(), *EXTENSION["sensors"]})
 
@@ -106,7 +106,7 @@ def extension():
             registries[kind].unregister(name)
 
 
-def test_the_readme_extension_is_checked():
+def test_the_docs_extension_is_checked():
     if EXTENSION_ERROR is not None:
         pytest.skip(f"docs/extending.md's example does not run, its models are not checked here: {EXTENSION_ERROR}")
     assert "rotating" in WIND_NAMES and "wind_bias" in SENSOR_NAMES

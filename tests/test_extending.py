@@ -63,7 +63,7 @@ def _noise(key, state, sample, sigma):
 @pytest.fixture(scope="module", autouse=True)
 def components():
     """Register the docs example's components and the test ones; unregister after."""
-    namespace: dict = {"__name__": "readme_extending_example"}
+    namespace: dict = {"__name__": "docs_extending_example"}
     # dont_inherit: the block runs as its own module would, without this file's __future__ imports.
     exec(compile(extending_example(), "docs/extending.md", "exec", dont_inherit=True), namespace)
     guidance.register("test-recorder", Recorder())

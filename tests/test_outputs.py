@@ -336,10 +336,13 @@ def test_strategies_are_set_apart_within_the_axis_range_and_between_neighbours()
     assert abs(one[0] - 0.05) <= 0.01
 
 
+# What the trajectory figure draws from a flight's record.
+TRAJECTORY_KEYS = ("time_s", "x_ft", "y_ft", "wind_x_fts", "wind_y_fts", "airspeed_fts", "airspeed_command_fts", "heading_deg",
+                   "heading_command_deg", "power_hp", "lift_coefficient", "bank_deg")
+
+
 def test_a_trajectory_without_a_finite_point_says_so_on_every_panel(monkeypatch, tmp_path):
-    keys = ["time_s", "x_ft", "y_ft", "wind_x_fts", "wind_y_fts", "airspeed_fts", "airspeed_command_fts", "heading_deg",
-            "heading_command_deg", "power_hp", "lift_coefficient", "bank_deg"]
-    tr = {k: np.full(5, np.nan) for k in keys}
+    tr = {k: np.full(5, np.nan) for k in TRAJECTORY_KEYS}
     tr["time_s"] = np.arange(5.0)
     drawn, figure = [], plots._figure
     monkeypatch.setattr(plots, "_figure", lambda **kwargs: drawn.append(figure(**kwargs)) or drawn[-1])  # keep it to look at
@@ -358,9 +361,7 @@ matplotlib.use("svg")
 import matplotlib.pyplot as plt
 import numpy as np
 from uavwind.results import plots
-tr = {{k: np.linspace(0.0, 1.0, 5) for k in {["time_s", "x_ft", "y_ft", "wind_x_fts", "wind_y_fts", "airspeed_fts",
-                                              "airspeed_command_fts", "heading_deg", "heading_command_deg", "power_hp",
-                                              "lift_coefficient", "bank_deg"]!r}}}
+tr = {{k: np.linspace(0.0, 1.0, 5) for k in {TRAJECTORY_KEYS!r}}}
 plots._trajectory_figure(tr, "a flight", {str(tmp_path / "t.png")!r})
 print(matplotlib.get_backend(), len(plt.get_fignums()))
 """

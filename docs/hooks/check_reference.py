@@ -4,31 +4,28 @@ renderer that drops members, fails the build instead of shipping a reference wit
 
 import ast
 import re
+import sys
 from pathlib import Path
 
 from mkdocs.exceptions import PluginError
 
-ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from package_sources import public_modules  # noqa: E402
 
 
-def _public(package: Path):
+def _public():
     """``module.name`` of every public top-level function and class, read from the sources."""
-    for path in sorted(package.rglob("*.py")):
-        parts = path.relative_to(ROOT).with_suffix("").parts
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        if parts[-1] == "__main__" or any(p.startswith("_") for p in parts):
-            continue
+    for module, path in public_modules():
         for node in ast.parse(path.read_text()).body:
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and not node.name.startswith("_"):
-                yield ".".join((*parts, node.name))
+                yield f"{module}.{node.name}"
 
 
 def on_post_build(config, **kwargs):
     ids = set()
     for page in Path(config["site_dir"], "reference", "api").rglob("*.html"):
         ids |= set(re.findall(r'id="(uavwind[\w.]*)"', page.read_text()))
-    expected = list(_public(ROOT / "uavwind"))
+    expected = list(_public())
     missing = [name for name in expected if name not in ids]
     if not expected or missing:
         raise PluginError(f"the API reference lacks {len(missing)} of {len(expected)} public functions and classes: "

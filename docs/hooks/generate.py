@@ -9,6 +9,7 @@
 """
 
 import tomllib
+import sys
 from pathlib import Path
 
 import mkdocs_gen_files
@@ -16,8 +17,8 @@ from mkdocs.exceptions import PluginError
 
 from uavwind.config import CONFIG_DIR, markdown_reference, schema
 
-ROOT = Path(__file__).resolve().parents[2]
-PACKAGE = ROOT / "uavwind"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from package_sources import ROOT, public_modules  # noqa: E402
 
 
 def _configuration() -> None:
@@ -36,13 +37,8 @@ def _configuration() -> None:
 
 def _api() -> None:
     nav = mkdocs_gen_files.Nav()
-    for path in sorted(PACKAGE.rglob("*.py")):
-        parts = path.relative_to(ROOT).with_suffix("").parts
-        if parts[-1] == "__main__" or any(p.startswith("_") and p != "__init__" for p in parts):
-            continue
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        name = ".".join(parts)
+    for name, path in public_modules():
+        parts = tuple(name.split("."))
         if path.name == "__init__.py":
             doc = Path(*parts[1:], "index.md")
         else:

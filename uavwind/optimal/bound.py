@@ -132,19 +132,20 @@ def steady_guess(problem, seed: int, state, t0: float, length: float, nodes: int
     tr = Transcription(problem.config["optimal"]["method"], nodes)
     steps = GUESS_SUBSTEPS * (tr.points - 1)
     wind = problem.components.wind_model.realize(problem.model.wind, wind_key(problem.base_seed, seed))
-    states, controls = _closed_loop(problem.components.wind_model, problem.components.unpowered, steps)(
+    states, controls = _closed_loop(problem.components.wind_model, problem.components.unpowered,
+                                    problem.components.cancel_wind_rates, steps)(
         problem.model.aircraft, problem.model.gains, wind, jnp.asarray(state, jnp.float64), jnp.float64(t0),
         jnp.float64(length), jnp.float64(turn))
     return np.asarray(states)[::GUESS_SUBSTEPS], np.asarray(controls)[::GUESS_SUBSTEPS]
 
 
 @functools.lru_cache(maxsize=8)
-def _closed_loop(wind_model, unpowered: bool, steps: int):
+def _closed_loop(wind_model, unpowered: bool, cancel_wind_rates: bool, steps: int):
     """The jitted closed-loop flight of ``steady_guess``: ``steps`` RK4 steps, the states and
     the applied controls at each step's start and at the end."""
 
     def flight(aircraft, gains, wind, y0, t0, length, turn):
-        loop = Loop(aircraft, gains, lambda r, t: wind_model.sample(wind, r, t), "3d", unpowered)
+        loop = Loop(aircraft, gains, lambda r, t: wind_model.sample(wind, r, t), "3d", unpowered, cancel_wind_rates)
         start = flight_state(y0)
         command = Command(y0[3], y0[4] + turn, y0[5])
         zero = jnp.zeros((), jnp.float64)
